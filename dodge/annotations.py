@@ -24,6 +24,7 @@ import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -149,7 +150,7 @@ class Action:
             first = min(first, last)
         return int(first), int(max(last, first))
 
-    def mirrored(self, mirror_name=None) -> "Action":
+    def mirrored(self, mirror_name=None) -> Action:
         """The same action on the mirrored clip (see :meth:`Annotations.mirrored`)."""
         if mirror_name is None:
             from .motion.ops import mirror_name
@@ -199,7 +200,7 @@ def _check_ranges(actions: Iterable[Action]) -> list:
             out.append(f"{a.label}: side must be 'left', 'right' or null, got {a.side!r}")
     for dodges in by_clip.values():
         dodges.sort(key=lambda a: (a.start, a.end))
-        for prev, cur in zip(dodges, dodges[1:]):
+        for prev, cur in pairwise(dodges):
             if cur.start < prev.end:
                 out.append(f"{cur.label}: range [{_fmt(cur.start)}, {_fmt(cur.end)}] overlaps "
                            f"dodge #{prev.index} [{_fmt(prev.start)}, {_fmt(prev.end)}]")
@@ -287,7 +288,7 @@ class Annotations:
         order = {n: i for i, n in enumerate(names)}
         keys = [(a.clip, a.kind, a.index) for a in acts]
         if len(set(keys)) != len(keys):
-            dup = sorted({k for k in keys if keys.count(k) > 1})[0]
+            dup = min(k for k in keys if keys.count(k) > 1)
             _raise([f"clip {dup[0]!r} {dup[1]} #{dup[2]}: index used twice"], self.source)
         _raise(_check_ranges(acts), self.source)
         kind_rank = {k: i for i, k in enumerate(KINDS)}
@@ -333,11 +334,11 @@ class Annotations:
     def n_attacks(self) -> int:
         return len(self) - self.n_dodges
 
-    def for_clip(self, name: str) -> "Annotations":
+    def for_clip(self, name: str) -> Annotations:
         """The annotations of one clip (empty when the clip has no entry)."""
         return self.restrict([name])
 
-    def restrict(self, names: Iterable[str]) -> "Annotations":
+    def restrict(self, names: Iterable[str]) -> Annotations:
         """Only the clips in ``names`` (names without an entry are ignored)."""
         keep = set(names)
         return Annotations(tuple(a for a in self.actions if a.clip in keep),
@@ -399,14 +400,14 @@ class Annotations:
         return self.joint_offsets, vals
 
     # -- transformations
-    def check(self, clips, slack_frames: float = 0.5) -> "Annotations":
+    def check(self, clips, slack_frames: float = 0.5) -> Annotations:
         """Raise AnnotationError when an action of a clip in ``clips`` ends more
         than ``slack_frames`` frames past the clip's last frame or names a
         joint it lacks; returns ``self``."""
         _raise(_check_against_clips(self.actions, _clip_map(clips), slack_frames), self.source)
         return self
 
-    def mirrored(self, mirror_name=None) -> "Annotations":
+    def mirrored(self, mirror_name=None) -> Annotations:
         """The annotations of the mirrored clips (``mirror(clip)``).
 
         Clip names get ``-mirror`` (or lose it), joint names are swapped by
@@ -419,7 +420,7 @@ class Annotations:
                            self.source, self.about)
 
     @classmethod
-    def merge(cls, parts: Iterable["Annotations"]) -> "Annotations":
+    def merge(cls, parts: Iterable[Annotations]) -> Annotations:
         """One container from several (e.g. one file per folder); a clip
         annotated in two of them raises AnnotationError naming both sources."""
         parts = list(parts)

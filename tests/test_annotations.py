@@ -9,8 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from dodge.annotations import (FORMAT, Action, Annotations, load_annotations, mirror_clip_name,
-                               mirror_note, side_from_note)
+from dodge.annotations import (
+    FORMAT,
+    Action,
+    Annotations,
+    load_annotations,
+    mirror_clip_name,
+    mirror_note,
+    side_from_note,
+)
 from dodge.errors import AnnotationError
 from dodge.motion.skeleton import Clip, Skeleton
 
@@ -191,7 +198,8 @@ ERROR_CASES = [
      r"clip 'c1' attack #0: start must be a number"),
     ("missing-joints", _set(D1 + ("joints",), _DEL), None,
      r"clip 'c1' dodge #1: missing field 'joints'"),
-    ("missing-kind", _set(A0 + ("kind",), _DEL), None, r"clip 'c1' attack #0: missing field 'kind'"),
+    ("missing-kind", _set(A0 + ("kind",), _DEL), None,
+     r"clip 'c1' attack #0: missing field 'kind'"),
     ("kind-empty", _set(A0 + ("kind",), ""), None, r"attack #0: kind must be a non-empty string"),
     ("joints-not-list", _set(D0 + ("joints",), "Head"), None,
      r"dodge #0: joints must be a list of joint names"),
@@ -248,7 +256,8 @@ def test_every_problem_is_listed_one_per_line():
     lines = str(ei.value).splitlines()
     assert len(lines) == 3 and ei.value.problems == lines
     assert all(line.startswith("a.json: clip '") for line in lines)
-    assert "c1' dodge #0" in lines[0] and "c1' attack #1" in lines[1] and "c2' attack #0" in lines[2]
+    assert "c1' dodge #0" in lines[0] and "c1' attack #1" in lines[1]
+    assert "c2' attack #0" in lines[2]
 
 
 def test_bad_json_gives_line_and_column(tmp_path):
@@ -360,12 +369,13 @@ def swap_name(j):
 
 
 def test_note_and_side_helpers():
-    assert mirror_note("slip/lean LEFT 16cm, lean/pull BACK") == "slip/lean RIGHT 16cm, lean/pull BACK"
+    assert mirror_note("slip/lean LEFT 16cm, pull BACK") == "slip/lean RIGHT 16cm, pull BACK"
     assert mirror_note("Left then right; leftover") == "Right then left; leftover"
     assert mirror_note(None) is None
     assert side_from_note("duck 31cm, slip/lean RIGHT 17cm") == "right"
     assert side_from_note("LEFT and RIGHT") is None and side_from_note("duck 20cm") is None
-    assert mirror_clip_name("box-1") == "box-1-mirror" and mirror_clip_name("box-1-mirror") == "box-1"
+    assert mirror_clip_name("box-1") == "box-1-mirror"
+    assert mirror_clip_name("box-1-mirror") == "box-1"
 
 
 def test_mirrored_swaps_clip_joints_note_and_side_and_twice_is_identity():
