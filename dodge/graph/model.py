@@ -99,6 +99,18 @@ class MotionGraph:
         o = self.arrays["out_offsets"]
         return self.arrays["out_edges"][o[node]:o[node + 1]]
 
+    def mask_config(self):
+        """The :class:`~dodge.engine.masks.MaskConfig` the saved masks use."""
+        from ..engine.masks import MaskConfig
+        mc = self.meta.get("regions", {}).get("mask_config")
+        return MaskConfig(**mc) if mc else MaskConfig()
+
+    def body_model(self):
+        """The :class:`~dodge.engine.body.BodyModel` of the saved body spheres."""
+        from ..engine.body import BodyModel
+        bm = self.meta.get("regions", {}).get("body_model")
+        return BodyModel(**bm) if bm else BodyModel()
+
     def dodge_edges(self) -> np.ndarray:
         return np.nonzero(self.arrays["edge_dodge"] >= 0)[0].astype(np.int32)
 

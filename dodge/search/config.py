@@ -1,0 +1,61 @@
+"""Tunables of the dodge search (DESIGN.md §4 "Grid" … "Evaluation and choice")."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .grid import GridConfig
+
+ALIGN_MODES = ("arrival", "start")
+PRUNE_MODES = ("window", "whole")
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Parameters of :class:`dodge.Engine`.
+
+    Attributes
+    ----------
+    horizon : float, seconds: paths start their last edge within it.
+    p_min, p_max : float: bounds of the speed ratio p.
+    align : ``"arrival"`` (the dodge's end meets the attack's closest approach
+        to the body as it stands) or ``"start"`` (paper: dodge start = first
+        attack sphere time).
+    prune : ``"window"`` (attack spheres inside the retimed dodge range) or
+        ``"whole"`` (paper: the whole attack regardless of time).
+    wa, wd, wt : float: weights of V = wa·Va + wd·Vd + wt·Vt.
+    clearance : float, metres: a candidate whose minimum sphere distance is
+        below this is treated as a hit (a safety margin for the sphere
+        approximation of the body; 0 gives the paper's "negative = hit").
+    use_grid : bool: try the precomputed grid first.
+    max_paths : int: cap of the full enumeration per query.
+    grid : GridConfig
+    """
+
+    horizon: float = 2.0
+    p_min: float = 0.5
+    p_max: float = 2.0
+    align: str = "arrival"
+    prune: str = "window"
+    wa: float = 1.0
+    wd: float = 1.0
+    wt: float = 1.0
+    clearance: float = 0.02
+    use_grid: bool = True
+    max_paths: int = 20000
+    grid: GridConfig = field(default_factory=GridConfig)
+
+    def __post_init__(self):
+        if self.align not in ALIGN_MODES:
+            raise ValueError(f"SearchConfig.align must be one of {ALIGN_MODES}, got {self.align!r}")
+        if self.prune not in PRUNE_MODES:
+            raise ValueError(f"SearchConfig.prune must be one of {PRUNE_MODES}, got {self.prune!r}")
+        if not (0 < self.p_min <= 1 <= self.p_max):
+            raise ValueError(f"SearchConfig: need 0 < p_min <= 1 <= p_max, got "
+                             f"[{self.p_min}, {self.p_max}]")
+        if not self.horizon > 0:
+            raise ValueError(f"SearchConfig.horizon must be > 0 s, got {self.horizon}")
+        for w in ("wa", "wd", "wt"):
+            if not getattr(self, w) >= 0:
+                raise ValueError(f"SearchConfig.{w} must be >= 0")
+        if self.clearance < 0:
+            raise ValueError("SearchConfig.clearance must be >= 0 m")

@@ -1,0 +1,217 @@
+"""Path enumeration by depth-first search in numba (DESIGN.md §4 "Grid", paper §5.1).
+
+From a node, every path of edges that starts within the horizon is
+enumerated.  A *dodge path* is a prefix of non-dodge edges followed by one
+dodge edge (the search stops at the first dodge: what follows is the
+default policy); a *plain path* has no dodge and runs until it covers the
+horizon (or reaches a dead end).  For each path the DFS also returns what
+retiming and placement need, so queries do arithmetic only:
+
+``t_pre``   seconds at normal speed before the last (dodge) edge starts
+``s_up``    seconds of those prefix edges that may be sped up
+``s_down``  seconds of those prefix edges that may be slowed down
+``prefix``  (x, z, yaw) of the last edge's local frame in the node's frame
+
+Arrays are returned in a :class:`PathTable` (CSR over edges).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+
+
+@dataclass
+class PathTable:
+    """Enumerated paths (P of them), CSR over edges.
+
+    Attributes
+    ----------
+    offsets : (P+1,) int32, edges : (sum,) int32 -- the edge ids of each path
+    start_node : (P,) int32
+    dodge_edge : (P,) int32 -- the last edge if it holds a dodge, else -1
+    t_pre, s_up, s_down : (P,) float64 seconds (module docstring)
+    prefix : (P, 3) float64 (x, z, yaw) of the last edge's frame in the start node's frame
+    total : (P,) float64 seconds of the whole path at normal speed
+    truncated : bool -- True if ``max_paths`` stopped the enumeration early
+    """
+
+    offsets: np.ndarray
+    edges: np.ndarray
+    start_node: np.ndarray
+    dodge_edge: np.ndarray
+    t_pre: np.ndarray
+    s_up: np.ndarray
+    s_down: np.ndarray
+    prefix: np.ndarray
+    total: np.ndarray
+    truncated: bool = False
+
+    @property
+    def n_paths(self) -> int:
+        return int(self.dodge_edge.shape[0])
+
+    def path(self, k: int) -> np.ndarray:
+        return self.edges[self.offsets[k]:self.offsets[k + 1]]
+
+    def take(self, idx) -> "PathTable":
+        idx = np.asarray(idx, np.int64)
+        lens = np.diff(self.offsets)[idx]
+        edges = (np.concatenate([self.path(k) for k in idx]) if idx.size
+                 else np.zeros(0, np.int32))
+        return PathTable(np.concatenate([[0], np.cumsum(lens)]).astype(np.int32),
+                         edges.astype(np.int32), self.start_node[idx], self.dodge_edge[idx],
+                         self.t_pre[idx], self.s_up[idx], self.s_down[idx], self.prefix[idx],
+                         self.total[idx], self.truncated)
+
+    @staticmethod
+    def concat(tables) -> "PathTable":
+        tables = list(tables)
+        if not tables:
+            return PathTable(np.zeros(1, np.int32), np.zeros(0, np.int32), *(
+                np.zeros(0, dt) for dt in (np.int32, np.int32)), *(np.zeros(0) for _ in range(3)),
+                np.zeros((0, 3)), np.zeros(0))
+        lens = np.concatenate([np.diff(t.offsets) for t in tables])
+        return PathTable(np.concatenate([[0], np.cumsum(lens)]).astype(np.int32),
+                         np.concatenate([t.edges for t in tables]).astype(np.int32),
+                         *(np.concatenate([getattr(t, f) for t in tables]) for f in
+                           ("start_node", "dodge_edge", "t_pre", "s_up", "s_down", "prefix",
+                            "total")),
+                         truncated=any(t.truncated for t in tables))
+
+
+@nb.njit(cache=True)
+def _compose(ax, az, ayaw, bx, bz, byaw):
+    c = np.cos(ayaw)
+    s = np.sin(ayaw)
+    x = c * bx + s * bz + ax
+    z = -s * bx + c * bz + az
+    y = ayaw + byaw
+    y = (y + np.pi) % (2 * np.pi) - np.pi
+    return x, z, y
+
+
+@nb.njit(cache=True)
+def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_flags, edge_end,
+         horizon, max_depth, max_paths, want_plain, want_dodge,
+         o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total):
+    """Iterative DFS; fills the o_* buffers, returns (count, truncated)."""
+    stack_node = np.empty(max_depth + 1, np.int32)
+    stack_next = np.empty(max_depth + 1, np.int32)   # next out-edge slot to try
+    stack_edge = np.empty(max_depth + 1, np.int32)
+    t_at = np.zeros(max_depth + 2)
+    up_at = np.zeros(max_depth + 2)
+    dn_at = np.zeros(max_depth + 2)
+    px = np.zeros(max_depth + 2)
+    pz = np.zeros(max_depth + 2)
+    pyaw = np.zeros(max_depth + 2)
+    count = 0
+    depth = 0
+    stack_node[0] = start
+    stack_next[0] = out_offsets[start]
+    while depth >= 0:
+        node = stack_node[depth]
+        slot = stack_next[depth]
+        if slot >= out_offsets[node + 1]:
+            # exhausted: a dead end with no out-edges at all counts as a plain path
+            if want_plain and depth > 0 and out_offsets[node] == out_offsets[node + 1]:
+                if count >= max_paths:
+                    return count, True
+                for k in range(depth):
+                    o_edges[count, k] = stack_edge[k]
+                o_len[count] = depth
+                o_dodge[count] = -1
+                o_tpre[count] = t_at[depth]
+                o_up[count] = up_at[depth]
+                o_down[count] = dn_at[depth]
+                o_prefix[count, 0] = px[depth]
+                o_prefix[count, 1] = pz[depth]
+                o_prefix[count, 2] = pyaw[depth]
+                o_total[count] = t_at[depth]
+                count += 1
+            depth -= 1
+            continue
+        stack_next[depth] = slot + 1
+        e = out_edges[slot]
+        stack_edge[depth] = e
+        dur = edge_dur[e]
+        if edge_dodge[e] >= 0:
+            if want_dodge:
+                if count >= max_paths:
+                    return count, True
+                for k in range(depth + 1):
+                    o_edges[count, k] = stack_edge[k]
+                o_len[count] = depth + 1
+                o_dodge[count] = e
+                o_tpre[count] = t_at[depth]
+                o_up[count] = up_at[depth]
+                o_down[count] = dn_at[depth]
+                o_prefix[count, 0] = px[depth]
+                o_prefix[count, 1] = pz[depth]
+                o_prefix[count, 2] = pyaw[depth]
+                o_total[count] = t_at[depth] + dur
+                count += 1
+            continue
+        t_new = t_at[depth] + dur
+        fl = edge_flags[e]
+        x, z, yw = _compose(px[depth], pz[depth], pyaw[depth],
+                            edge_end[e, 0], edge_end[e, 1], edge_end[e, 2])
+        if t_new >= horizon or depth + 1 >= max_depth:
+            if want_plain:
+                if count >= max_paths:
+                    return count, True
+                for k in range(depth + 1):
+                    o_edges[count, k] = stack_edge[k]
+                o_len[count] = depth + 1
+                o_dodge[count] = -1
+                o_tpre[count] = t_at[depth]
+                o_up[count] = up_at[depth]
+                o_down[count] = dn_at[depth]
+                o_prefix[count, 0] = px[depth]
+                o_prefix[count, 1] = pz[depth]
+                o_prefix[count, 2] = pyaw[depth]
+                o_total[count] = t_new
+                count += 1
+            continue
+        depth += 1
+        t_at[depth] = t_new
+        up_at[depth] = up_at[depth - 1] + (dur if (fl & SPEEDUP_OK) else 0.0)
+        dn_at[depth] = dn_at[depth - 1] + (dur if (fl & SLOWDOWN_OK) else 0.0)
+        px[depth] = x
+        pz[depth] = z
+        pyaw[depth] = yw
+        dst = edge_dst[e]
+        stack_node[depth] = dst
+        stack_next[depth] = out_offsets[dst]
+    return count, False
+
+
+def enumerate_paths(graph_arrays, fps, node, horizon=2.0, plain=True, dodge=True,
+                    max_depth=32, max_paths=20000) -> PathTable:
+    """All paths from ``node`` within ``horizon`` seconds (see module docstring).
+
+    ``graph_arrays`` is ``MotionGraph.arrays``.  Dodge paths end at their
+    first dodge edge, which must start before the horizon; plain paths end
+    at the first edge that reaches the horizon.  At most ``max_paths``
+    (``PathTable.truncated`` tells) and ``max_depth`` edges.
+    """
+    a = graph_arrays
+    dur = np.diff(a["frame_offsets"]).astype(np.float64) / float(fps)
+    o_edges = np.empty((max_paths, max_depth), np.int32)
+    o_len = np.empty(max_paths, np.int32)
+    o_dodge = np.empty(max_paths, np.int32)
+    o_tpre, o_up, o_down, o_total = (np.empty(max_paths) for _ in range(4))
+    o_prefix = np.empty((max_paths, 3))
+    n, trunc = _dfs(np.int32(node), a["out_offsets"], a["out_edges"], a["edge_dst"], dur,
+                    a["edge_dodge"], a["edge_flags"], a["edge_end"].astype(np.float64),
+                    float(horizon), int(max_depth), int(max_paths), bool(plain), bool(dodge),
+                    o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+    lens = o_len[:n]
+    offs = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+    mask = np.arange(max_depth)[None, :] < lens[:, None]
+    return PathTable(offs, o_edges[:n][mask].astype(np.int32), np.full(n, node, np.int32),
+                     o_dodge[:n].copy(), o_tpre[:n].copy(), o_up[:n].copy(), o_down[:n].copy(),
+                     o_prefix[:n].copy(), o_total[:n].copy(), bool(trunc))

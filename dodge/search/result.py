@@ -1,0 +1,56 @@
+"""What a search returns: :class:`DodgeResult` (DESIGN.md §4 "Evaluation and choice")."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class DodgeResult:
+    """The outcome of :meth:`dodge.Engine.dodge`.
+
+    Attributes
+    ----------
+    found : bool -- a collision-free path was chosen
+    reason : str -- why not, when not found ("" otherwise)
+    kind : str -- ``"dodge"`` (the path holds a dodge), ``"evade"`` (a plain
+        path that the attack misses; only from the full enumeration), or ``""``
+    path : (n,) int32 edge ids after the current edge
+    dodge_edge : int (-1 if none)
+    p : float -- speed ratio; ``scaled_edges`` the edge ids it scales
+    Va, Vd, Vt, V : float -- the scores (smaller V is better)
+    min_distance : float, metres; ``t_min`` seconds (query time) when it occurs
+    t_align : float -- the attack's alignment moment (s); ``t_dodge`` when the
+        retimed dodge reaches its alignment point (s)
+    counts : dict -- candidates at each stage
+    source : ``"grid"``, ``"full"`` or ``"exhaustive"``
+    stage_ms : dict -- milliseconds per stage
+    """
+
+    found: bool
+    reason: str = ""
+    kind: str = ""
+    path: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    dodge_edge: int = -1
+    p: float = 1.0
+    scaled_edges: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    Va: float = float("nan")
+    Vd: float = float("nan")
+    Vt: float = float("nan")
+    V: float = float("inf")
+    min_distance: float = float("nan")
+    t_min: float = float("nan")
+    t_align: float = float("nan")
+    t_dodge: float = float("nan")
+    counts: dict = field(default_factory=dict)
+    source: str = ""
+    stage_ms: dict = field(default_factory=dict)
+    segments: dict = field(default_factory=dict, repr=False)
+
+    def __repr__(self) -> str:
+        if not self.found:
+            return f"DodgeResult(found=False, reason={self.reason!r}, source={self.source!r})"
+        return (f"DodgeResult({self.kind}, path={self.path.tolist()}, p={self.p:.3f}, "
+                f"V={self.V:.4f} (Va={self.Va:.3f} Vd={self.Vd:.3f} Vt={self.Vt:.3f}), "
+                f"min_distance={self.min_distance:.3f} m, source={self.source!r})")

@@ -1,0 +1,150 @@
+"""Retiming (speed ratio p) and timelines of candidate paths (DESIGN.md §4 "Speed ratio p").
+
+A candidate's timeline starts with the rest of the current edge (played
+as is) and continues with its edges.  Its dodge must meet the attack at the
+*alignment moment*: by default the dodge's end meets the attack's arrival
+(``align="arrival"``); with ``align="start"`` (the paper) the dodge's start
+meets the attack's first sphere time.  If the dodge would come late, the
+prefix edges that may be sped up are all scaled by one ratio ``p > 1``; if
+early, those that may be slowed down by ``p < 1``.  A candidate needing p
+outside ``[p_min, p_max]`` or with no such edge is dropped.
+
+Everything here is numba over all candidates of a query (or batch) at once.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+
+# reason codes of a dropped candidate
+OK, NO_SCALABLE_EDGE, P_OUT_OF_RANGE, TOO_LATE = 0, 1, 2, 3
+
+
+@nb.njit(cache=True)
+def solve_p(lead, t_pre, s_up, s_down, dodge_off, target, p_min, p_max, tol):
+    """Speed ratio of each candidate: ``(p (n,), code (n,) int8)``.
+
+    ``lead`` (s) until the next node, ``t_pre``/``s_up``/``s_down`` per path,
+    ``dodge_off`` (s): the alignment point's offset inside the dodge edge,
+    ``target`` (s, query time) per path.  ``tol`` (s): natural timing within
+    it needs no retiming (p = 1).  Plain paths (dodge_off NaN) get p = 1.
+    """
+    n = t_pre.shape[0]
+    p = np.ones(n)
+    code = np.zeros(n, np.int8)
+    for k in range(n):
+        if np.isnan(dodge_off[k]):
+            continue
+        t_nat = lead + t_pre[k] + dodge_off[k]
+        if abs(t_nat - target[k]) <= tol:
+            continue
+        late = t_nat > target[k]
+        S = s_up[k] if late else s_down[k]
+        if S <= 0.0:
+            code[k] = NO_SCALABLE_EDGE
+            continue
+        R = target[k] - (t_nat - S)   # time left for the scalable part
+        if R <= 0.0:
+            code[k] = TOO_LATE
+            p[k] = np.inf
+            continue
+        pk = S / R
+        p[k] = pk
+        if pk < p_min or pk > p_max:
+            code[k] = P_OUT_OF_RANGE
+    return p, code
+
+
+@nb.njit(cache=True)
+def _place(c, s, tx, tz, e0, e1, e2):
+    """Compose placement (c, s, tx, tz) with an end transform (dx, dz, dyaw)."""
+    x = c * e0 + s * e1 + tx
+    z = -s * e0 + c * e1 + tz
+    cy = np.cos(e2)
+    sy = np.sin(e2)
+    return c * cy - s * sy, s * cy + c * sy, x, z
+
+
+@nb.njit(cache=True)
+def build_timelines(path_offsets, path_edges, p, edge_dur, edge_flags, edge_end, fps,
+                    cur_edge, cur_f0, lead, cur_place, dodge_t, dodge_of_path):
+    """Segments of every candidate's retimed timeline.
+
+    Returns ``seg_offsets (n+1,) int32``, ``seg_edge``, ``seg_t0`` (s),
+    ``seg_f0`` (frames), ``seg_rate`` (frames/s), ``seg_place (NS, 4)``
+    (edge-local → node frame as (c, s, tx, tz), float64), ``dodge_win (n, 2)``
+    (query seconds of the retimed dodge range, NaN for plain paths),
+    ``dodge_place (n, 4)`` (dodge edge frame → node frame), ``end_t (n,)``.
+
+    ``cur_place`` = (c, s, tx, tz) of the current edge's frame in the node
+    frame; the node frame is the identity placement.
+    """
+    n = path_offsets.shape[0] - 1
+    seg_offsets = np.empty(n + 1, np.int32)
+    seg_offsets[0] = 0
+    for k in range(n):
+        seg_offsets[k + 1] = seg_offsets[k] + 1 + (path_offsets[k + 1] - path_offsets[k])
+    NS = seg_offsets[n]
+    seg_edge = np.empty(NS, np.int32)
+    seg_t0 = np.empty(NS)
+    seg_f0 = np.empty(NS)
+    seg_rate = np.empty(NS)
+    seg_place = np.empty((NS, 4))
+    dodge_win = np.full((n, 2), np.nan)
+    dodge_place = np.zeros((n, 4))
+    end_t = np.empty(n)
+    for k in range(n):
+        s0 = seg_offsets[k]
+        seg_edge[s0] = cur_edge
+        seg_t0[s0] = 0.0
+        seg_f0[s0] = cur_f0
+        seg_rate[s0] = fps
+        for q in range(4):
+            seg_place[s0, q] = cur_place[q]
+        t = lead
+        c, s, tx, tz = 1.0, 0.0, 0.0, 0.0
+        pk = p[k]
+        for i in range(path_offsets[k], path_offsets[k + 1]):
+            e = path_edges[i]
+            j = s0 + 1 + (i - path_offsets[k])
+            seg_edge[j] = e
+            seg_t0[j] = t
+            seg_f0[j] = 0.0
+            fl = edge_flags[e]
+            scaled = False
+            if i < path_offsets[k + 1] - 1 or dodge_of_path[k] < 0:
+                if pk > 1.0 and (fl & SPEEDUP_OK):
+                    scaled = True
+                elif pk < 1.0 and (fl & SLOWDOWN_OK):
+                    scaled = True
+            if i == path_offsets[k + 1] - 1 and dodge_of_path[k] >= 0:
+                scaled = False  # the dodge itself plays at its own speed
+            rate = fps * pk if scaled else fps
+            seg_rate[j] = rate
+            seg_place[j, 0] = c
+            seg_place[j, 1] = s
+            seg_place[j, 2] = tx
+            seg_place[j, 3] = tz
+            if e == dodge_of_path[k] and i == path_offsets[k + 1] - 1:
+                dodge_win[k, 0] = t + dodge_t[e, 0]
+                dodge_win[k, 1] = t + dodge_t[e, 1]
+                dodge_place[k, 0] = c
+                dodge_place[k, 1] = s
+                dodge_place[k, 2] = tx
+                dodge_place[k, 3] = tz
+            t += edge_dur[e] * fps / rate
+            c, s, tx, tz = _place(c, s, tx, tz, edge_end[e, 0], edge_end[e, 1], edge_end[e, 2])
+        end_t[k] = t
+    return (seg_offsets, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dodge_win,
+            dodge_place, end_t)
+
+
+def scalable_mask(flags: np.ndarray, p: float) -> np.ndarray:
+    """Which edges (by flag bits) a ratio ``p`` scales."""
+    if p > 1:
+        return (flags & SPEEDUP_OK) != 0
+    if p < 1:
+        return (flags & SLOWDOWN_OK) != 0
+    return np.zeros(flags.shape, bool)
