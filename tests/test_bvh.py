@@ -371,3 +371,24 @@ def test_base_of_corpus_is_valid():
     c = parse_bvh_text("\n".join(BASE))
     assert c.n_frames == 2 and c.fps == 30.0 and c.skeleton.names == ("Hips", "Spine")
     assert parse_bvh_text(_deep(256)).skeleton.n_joints == 256
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 3),
+                          st.sampled_from(["", "{", "}", "\n", " ", "\t", "\r", "x", "-", ".",
+                                           "0", "9", "e", "nan", "\x00", "JOINT", "End Site",
+                                           "OFFSET", "CHANNELS 3", "Frames:", "é"])),
+                min_size=1, max_size=4))
+def test_fuzzed_files_raise_only_bvherror(edits):
+    """Random edits of a valid file: it loads, or raises BVHError with a line."""
+    text = "\n".join(BASE)
+    for pos, cut, ins in edits:
+        pos %= len(text) + 1
+        text = text[:pos] + ins + text[pos + cut:]
+    try:
+        c = parse_bvh_text(text, path="fuzz.bvh")
+    except BVHError as e:
+        assert e.line is not None and 1 <= e.line <= text.count("\n") + 2, str(e)
+        assert str(e).startswith(f"fuzz.bvh:{e.line}: ")
+    else:
+        assert np.isfinite(c.rotations).all() and np.isfinite(c.root_pos).all()
