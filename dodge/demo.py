@@ -1,0 +1,163 @@
+"""``dodge demo``: the quick start's main job (DESIGN.md §6 "Measures that matter").
+
+Builds (or loads a cached) graph from the embedded synthetic boxer, or from
+``--bvh FILES --annotations A.json``, throws N seeded random balls at the
+character idling in the graph (origin 3–5 m away at 1–2 m height, aimed at
+the head or chest as it stands, 6–12 m/s), and prints the share dodged,
+hits among returned dodges under an exact capsule check, milliseconds per
+query by candidate source and candidates per stage.  Writes the last dodge
+as BVH and as a self-contained HTML animation.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def cache_dir() -> Path:
+    d = os.environ.get("DODGE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "dodge")
+    return Path(d)
+
+
+def graph_for(motion_set_factory, key: dict, rebuild=False, progress=True, graph_config=None):
+    """Load the cached graph for ``key`` or build (with grids) and cache it."""
+    from . import __version__
+    from .graph.build import build_graph
+    from .graph.io import load_graph
+    from .search.grid import build_grids
+    from .errors import GraphFileError
+    h = hashlib.sha256(json.dumps(dict(key, version=__version__), sort_keys=True).encode()).hexdigest()[:16]
+    path = cache_dir() / f"graph-{h}.dodge"
+    if path.exists() and not rebuild:
+        try:
+            g = load_graph(path)
+            print(f"loaded cached graph {path}")
+            return g
+        except GraphFileError as e:
+            print(f"cached graph unusable ({e}); rebuilding")
+    ms = motion_set_factory()
+    t0 = time.perf_counter()
+    g = build_graph(ms, graph_config, progress=progress)
+    t1 = time.perf_counter()
+    st = build_grids(g)
+    print(f"  {'grids':<22s} {time.perf_counter() - t1:8.2f} s  ({st['paths']} dodge paths, "
+          f"{st['bytes_per_node'] / 1024:.1f} KiB per node)")
+    print(f"built graph in {time.perf_counter() - t0:.1f} s")
+    try:
+        g.save(path)
+    except OSError as e:
+        print(f"(could not cache the graph: {e})")
+    return g
+
+
+def random_queries(graph, n, seed):
+    """``n`` seeded (state, ball) pairs: the character idling, balls at head or chest."""
+    from .attacks import random_balls
+    from .search.state import State
+    a = graph.arrays
+    rng = np.random.default_rng(seed)
+    calm = np.nonzero((a["edge_dodge"] < 0) & (a["edge_attack"] < 0))[0]
+    pos = graph.local_positions()
+    sk = graph.skeleton
+    head = next(j for j, nm in enumerate(sk.names) if "head" in nm.lower())
+    chest = next((j for j, nm in enumerate(sk.names) if nm.lower() in ("spine1", "chest2", "chest",
+                                                                        "upperback", "thorax")), 0)
+    states, targets = [], []
+    for _ in range(n):
+        e = int(calm[rng.integers(calm.size)])
+        nf = a["frame_offsets"][e + 1] - a["frame_offsets"][e]
+        f = int(rng.integers(nf))
+        st = State(e, f / graph.fps, (0.0, 0.0, 0.0))
+        j = head if rng.random() < 0.5 else chest
+        targets.append(pos[a["frame_offsets"][e] + f, j])
+        states.append(st)
+    balls = random_balls(n, seed=seed + 1, targets=np.array(targets))
+    return states, balls
+
+
+def run_demo(args) -> int:
+    from .check import capsule_clearance
+    from .search.engine import Engine
+    from .viz.html import write_animation
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.bvh:
+        from .motionset import load_motion_set
+        key = dict(files=[str(Path(f).resolve()) for f in args.bvh], ann=args.annotations,
+                   scale=args.scale, mirror=args.mirror)
+
+        def factory():
+            return load_motion_set(args.bvh, annotations=args.annotations, scale=args.scale,
+                                   mirror=args.mirror, retarget_to="first")
+    else:
+        from .datasets import synthetic_boxer
+        key = dict(synthetic=args.seed)
+
+        def factory():
+            return synthetic_boxer(seed=args.seed)
+    g = graph_for(factory, key, rebuild=args.rebuild)
+    s = g.summary()
+    print(f"graph: {s['nodes']} nodes, {s['edges']} edges, {s['transitions']} transitions, "
+          f"{s['dodges_kept']} dodges kept ({s['dodges_lost']} lost)")
+    eng = Engine(g, backend=args.backend)
+    print(f"back end: {eng.backend.describe()}")
+    states, balls = random_queries(g, args.n, args.seed)
+    # warm-up (numba compilation, OpenCL build) outside the timings
+    eng.dodge(states[0], balls[0])
+    found = dodges = hits = 0
+    ms = {"grid": [], "full": []}
+    stage = {}
+    last = None
+    for st, ball in zip(states, balls):
+        r = eng.dodge(st, ball)
+        ms.setdefault(r.source or "none", []).append(r.stage_ms["total"])
+        for k, v in r.counts.items():
+            stage.setdefault(k, []).append(float(v))
+        if not r.found:
+            continue
+        found += 1
+        clip = eng.synthesize(st, r)
+        d, _ = capsule_clearance(clip, ball)
+        if d < 0:
+            hits += 1
+        if r.kind == "dodge":
+            dodges += 1
+            last = (st, ball, r, clip)
+    n = len(balls)
+    print(f"\n{n} balls: safe {found} ({100 * found / n:.0f}%), of which dodges {dodges}, "
+          f"evasions {found - dodges}; hits among returned paths (exact capsule check): {hits}")
+    for src, v in ms.items():
+        if v:
+            print(f"  {src:<5s} {len(v):4d} queries  median {np.median(v):7.2f} ms  "
+                  f"p95 {np.percentile(v, 95):7.2f} ms")
+    print("  mean candidates per stage: " + ", ".join(
+        f"{k} {np.mean(v):.1f}" for k, v in stage.items() if k != "truncated"))
+    if last is not None:
+        st, ball, r, clip = last
+        clip.to_bvh(out / "last_dodge.bvh")
+        t_d = r.t_dodge
+        write_animation(out / "last_dodge.html", clip, ball, title="dodge demo",
+                        dodge_window=(t_d - 0.3, t_d + 0.1),
+                        caption=f"path {r.path.tolist()}  p={r.p:.2f}  min distance "
+                                f"{r.min_distance * 100:.1f} cm  V={r.V:.3f}")
+        print(f"wrote {out / 'last_dodge.bvh'} and {out / 'last_dodge.html'}")
+    return 0 if hits == 0 else 1
+
+
+def add_parser(sub):
+    p = sub.add_parser("demo", help="graph + random balls + dodges (the quick start's main job)")
+    p.add_argument("--bvh", nargs="+", default=None, help="BVH files (default: synthetic boxer)")
+    p.add_argument("--annotations", "-a", default=None, help="annotation JSON for --bvh")
+    p.add_argument("--scale", type=float, default=1.0, help="length unit of --bvh files, metres")
+    p.add_argument("--mirror", action="store_true", help="add mirrored copies of --bvh clips")
+    p.add_argument("-n", type=int, default=200, help="number of balls (default 200)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--backend", default="auto", help="numpy, numba, opencl or auto")
+    p.add_argument("--out", default="dodge-demo", help="output folder (default ./dodge-demo)")
+    p.add_argument("--rebuild", action="store_true", help="ignore the cached graph")
+    p.set_defaults(func=run_demo)
