@@ -16,9 +16,10 @@ from dodge.motion.bvh import load_bvh, parse_bvh_text, write_bvh
 from dodge.motion.skeleton import Clip, Skeleton
 
 DATA = Path(__file__).parent / "data"
-BOXING_NAMES = ("Hips LeftUpLeg LeftLeg LeftFoot LeftToeBase RightUpLeg RightLeg RightFoot "
-                "RightToeBase Spine Spine1 Neck1 Head LeftShoulder LeftArm LeftForeArm LeftHand "
-                "RightShoulder RightArm RightForeArm RightHand").split()
+BOXING_NAMES = ["Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg",
+                "RightLeg", "RightFoot", "RightToeBase", "Spine", "Spine1", "Neck1", "Head",
+                "LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand", "RightShoulder", "RightArm",
+                "RightForeArm", "RightHand"]
 BOXING = {"box-1.bvh": 2795, "box-2.bvh": 2709, "box-3.bvh": 2418}
 
 
@@ -28,8 +29,9 @@ def close(a, b, tol, what=""):
     assert a.shape == b.shape, f"{what}: shape {a.shape} != {b.shape}"
     err = np.abs(a - b)
     bad = np.argwhere(err > tol)
+    at = tuple(int(i) for i in np.unravel_index(err.argmax(), err.shape))
     assert bad.size == 0, (f"{what}: {len(bad)} entries differ by more than {tol}; "
-                           f"max {err.max():.3g} at {tuple(np.unravel_index(err.argmax(), err.shape))}")
+                           f"max {err.max():.3g} at {at}")
 
 
 # ----------------------------------------------------------------- goldens
@@ -80,6 +82,13 @@ def test_golden_crlf_tabs_short_frame_time():
     close(pos[:, 1], np.array([[3, 0, 0], [1, -2, 0], [1, 2, 0]]) * 0.5, 1e-6)
     close(c.root_pos, [[0.5, 0, 0]] * 3, 1e-7)
     close(site[:, 1], np.array([[3.5, 0, 0], [1, -2.5, 0], [1, 2.5, 0]]) * 0.5, 1e-6)
+
+
+def test_bom_and_old_mac_line_ends(tmp_path):
+    text = (DATA / "xyz_order.bvh").read_text()
+    path = tmp_path / "mac.bvh"
+    path.write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r").encode())
+    close(load_bvh(path).positions(), load_bvh(DATA / "xyz_order.bvh").positions(), 0)
 
 
 def test_fps_rounding_only_when_close():
@@ -252,7 +261,7 @@ def test_write_refuses_unrepresentable(tmp_path):
 
 # ----------------------------------------------------------------- malformed corpus
 
-BASE = """HIERARCHY
+_BASE_TEXT = """HIERARCHY
 ROOT Hips
 {
 \tOFFSET 0 0 0
@@ -272,7 +281,8 @@ Frames: 2
 Frame Time: 0.033333
 0 90 0 0 0 0 0 0 0
 1 90 0 0 0 0 0 0 0
-""".split("\n")
+"""
+BASE = _BASE_TEXT.split("\n")
 
 
 def edit(**repl):
@@ -285,9 +295,10 @@ def edit(**repl):
 
 
 def _deep(n):
-    lines = ["HIERARCHY", "ROOT J0", "{", "OFFSET 0 0 0", "CHANNELS 3 Zrotation Yrotation Xrotation"]
+    rot = "CHANNELS 3 Zrotation Yrotation Xrotation"
+    lines = ["HIERARCHY", "ROOT J0", "{", "OFFSET 0 0 0", rot]
     for i in range(1, n):
-        lines += [f"JOINT J{i}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Yrotation Xrotation"]
+        lines += [f"JOINT J{i}", "{", "OFFSET 0 1 0", rot]
     lines += ["}"] * n + ["MOTION", "Frames: 1", "Frame Time: 0.1", " ".join(["0"] * 3 * n)]
     return "\n".join(lines)
 

@@ -196,8 +196,8 @@ def test_mirror_real_box1_fk(box1):
     perm = mirror_map(c.skeleton)
     assert m.name == "box-1-mirror"
     close(m.positions(), c.positions()[:, perm] * REFLECT, 1e-5, "mirrored FK")
-    pm, sm = m.positions(end_sites=True)
-    pc, sc = c.positions(end_sites=True)
+    _, sm = m.positions(end_sites=True)
+    _, sc = c.positions(end_sites=True)
     close(np.nan_to_num(sm), np.nan_to_num(sc[:, perm] * REFLECT), 1e-5, "end sites")
     twice = mirror(m)
     assert twice.name == "box-1"

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import re
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -73,7 +73,6 @@ class RawBVH:
     frame_time: float
     values: np.ndarray
     motion_line: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class _Tokens:
@@ -106,9 +105,9 @@ class _Tokens:
 
     def rest_of_line(self, ln: int) -> list:
         """Tokens after the current one that lie on line ``ln`` (stops at braces)."""
-        out = []
-        while self.i < len(self.toks) and self.lines[self.i] == ln and self.toks[self.i] not in "{}":
-            out.append(self.toks[self.i])
+        out, toks, lines = [], self.toks, self.lines
+        while self.i < len(toks) and lines[self.i] == ln and toks[self.i] not in ("{", "}"):
+            out.append(toks[self.i])
             self.i += 1
         return out
 

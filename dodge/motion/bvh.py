@@ -25,7 +25,7 @@ from . import quat as Q
 from ._bvh_parse import decode, parse
 from .skeleton import Clip, Skeleton
 
-__all__ = ["load_bvh", "write_bvh", "parse_bvh_text"]
+__all__ = ["load_bvh", "parse_bvh_text", "write_bvh"]
 
 _AX = {"X": 0, "Y": 1, "Z": 2}
 

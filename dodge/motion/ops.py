@@ -19,11 +19,11 @@ import numpy as np
 from . import quat as Q
 from .skeleton import Clip, Skeleton
 
-__all__ = ["resample", "mirror_name", "mirror_map", "mirror", "retarget", "leg_length"]
+__all__ = ["leg_length", "mirror", "mirror_map", "mirror_name", "resample", "retarget"]
 
 # CMU Acclaim (ASF) bones with a side, without their l/r prefix.
-_ACCLAIM_SIDED = frozenset(
-    "hipjoint femur tibia foot toes clavicle humerus radius wrist hand fingers thumb".split())
+_ACCLAIM_SIDED = frozenset({"hipjoint", "femur", "tibia", "foot", "toes", "clavicle", "humerus",
+                            "radius", "wrist", "hand", "fingers", "thumb"})
 _WORD = re.compile(r"Left|Right|LEFT|RIGHT|(?<![A-Za-z])(?:left|right)(?![a-z])")
 _SWAP = {"Left": "Right", "Right": "Left", "LEFT": "RIGHT", "RIGHT": "LEFT",
          "left": "right", "right": "left"}
@@ -54,7 +54,7 @@ def resample(clip: Clip, fps: float) -> Clip:
     F = clip.n_frames
     if abs(fps - clip.fps) <= 1e-9 * clip.fps:
         return clip.replace(fps=fps)
-    n = int(math.floor(clip.duration * fps + 1e-9)) + 1
+    n = math.floor(clip.duration * fps + 1e-9) + 1
     s = np.arange(n, dtype=np.float64) * (clip.fps / fps)
     s_round = np.round(s)
     s = np.where(np.abs(s - s_round) < 1e-9, s_round, s)
