@@ -1,0 +1,288 @@
+"""The numba back end of the region-engine kernels (CPU, multi-threaded).
+
+Why this module exists: it is the fast CPU path when no OpenCL device is
+present (DESIGN.md §5) and the fallback of ``get_backend("auto")``.  It
+implements exactly the rules of :mod:`dodge.backends.numpy_ref` (the
+specification) for DESIGN.md §4 "Regions and slab masks", "Pruning" and the
+Vd distance of "Evaluation".
+
+Bit-exactness: every value that decides a bit is float32 and evaluated in the
+specification's order (numba does not contract ``a*b + c`` into a fused
+multiply-add unless ``fastmath`` is on, which it is not here).  Constants are
+``np.float32`` module globals: a Python float literal would promote the whole
+expression to float64 and change the bits.
+
+Work split: ``prange`` over blocks of pairs (sets); each block owns one
+scratch mask, and for every pair only the words its attack touched are
+AND-ed, popcounted and cleared again, so the per-pair cost follows the
+attack's size, not the mask's.  Popcount is LLVM's ``ctpop`` (one
+instruction on x86-64 with POPCNT).
+
+Thread safety: calls are serialised by a module lock (numba's default
+``workqueue`` threading layer must not be entered from two threads at once;
+each call is already parallel inside).  Distances are computed in float64.
+"""
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+from numba import config, njit, prange
+
+from ..engine.masks import MaskTables
+
+__all__ = ["NumbaBackend"]
+
+ZERO = np.float32(0.0)
+TWO = np.float32(2.0)
+MARG = np.float32(1e-5)
+_lock = threading.Lock()
+
+if config.DISABLE_JIT:  # pragma: no cover - exercised by the NUMBA_DISABLE_JIT coverage run
+    def _popc(x):
+        return int(x).bit_count()
+else:
+    from numba import types
+    from numba.core.extending import intrinsic
+
+    @intrinsic
+    def _ctpop32(typingctx, x):
+        sig = types.uint32(types.uint32)
+
+        def codegen(context, builder, signature, args):
+            return builder.ctpop(args[0])
+
+        return sig, codegen
+
+    @njit(cache=True, inline="always")
+    def _popc(x):
+        return np.int64(_ctpop32(np.uint32(x)))
+
+
+@njit(cache=True, inline="always")
+def _cand(c, r, inv_pixel, offset, res):
+    """Conservative pixel range (float32), as :func:`dodge.engine.masks.candidate_range`."""
+    marg = TWO + MARG * ((abs(c) + r) * inv_pixel + np.float32(res))
+    lo = math.floor((c - r) * inv_pixel + offset - marg)
+    hi = math.ceil((c + r) * inv_pixel + offset + marg)
+    return max(lo, 0), min(hi, res - 1)
+
+
+@njit(cache=True)
+def _mark(mask, cx, cy, cz, r, xc, zc, yb, inv_pixel, offset, res, tlo, thi):
+    """OR one float32 sphere (mask frame) into ``mask (n_slabs, W)``; widen touched ranges."""
+    rr = r * r
+    xlo, xhi = _cand(cx, r, inv_pixel, offset, res)
+    if xlo > xhi:
+        return
+    zlo, zhi = _cand(cz, r, inv_pixel, offset, res)
+    if zlo > zhi:
+        return
+    for s in range(mask.shape[0]):
+        ylo = yb[s]
+        yhi = yb[s + 1]
+        if cy < ylo:
+            d = ylo - cy
+        elif cy > yhi:
+            d = cy - yhi
+        else:
+            d = ZERO
+        dd = d * d
+        if dd > rr:
+            continue
+        for iz in range(zlo, zhi + 1):
+            dz = zc[iz] - cz
+            dz2 = dz * dz
+            b = iz * res + xlo
+            w = b >> 5
+            acc = 0
+            for ix in range(xlo, xhi + 1):
+                if (b >> 5) != w:
+                    mask[s, w] = mask[s, w] | np.uint32(acc)
+                    acc = 0
+                    w = b >> 5
+                dx = xc[ix] - cx
+                if (dx * dx + dz2) + dd <= rr:
+                    acc |= 1 << (b & 31)
+                b += 1
+            mask[s, w] = mask[s, w] | np.uint32(acc)
+        wlo = (zlo * res + xlo) >> 5
+        whi = (zhi * res + xhi) >> 5
+        if wlo < tlo[s]:
+            tlo[s] = wlo
+        if whi > thi[s]:
+            thi[s] = whi
+
+
+@njit(cache=True, inline="always")
+def _place(p, x, z):
+    c = p[0]
+    s = p[1]
+    return (c * x + s * z) + p[2], ((-s) * x + c * z) + p[3]
+
+
+@njit(cache=True, parallel=True)
+def _rasterise(spheres, set_offsets, placements, xc, zc, yb, inv_pixel, offset, res, out):
+    S = placements.shape[0]
+    n_slabs = out.shape[1]
+    for k in prange(S):
+        tlo = np.zeros(n_slabs, np.int64)
+        thi = np.zeros(n_slabs, np.int64)
+        pl = placements[k]
+        for i in range(set_offsets[k], set_offsets[k + 1]):
+            cx, cz = _place(pl, spheres[i, 0], spheres[i, 2])
+            _mark(out[k], cx, spheres[i, 1], cz, spheres[i, 3], xc, zc, yb, inv_pixel, offset,
+                  res, tlo, thi)
+
+
+@njit(cache=True, parallel=True)
+def _pair_overlap(att, att_off, body, avoid, pa, pm, pp, pw, xc, zc, yb, inv_pixel, offset,
+                  res, out_b, out_v, out_a, block):
+    P = pa.shape[0]
+    n_slabs = body.shape[1]
+    W = body.shape[2]
+    nblk = (P + block - 1) // block
+    for blk in prange(nblk):
+        mask = np.zeros((n_slabs, W), np.uint32)
+        tlo = np.empty(n_slabs, np.int64)
+        thi = np.empty(n_slabs, np.int64)
+        for p in range(blk * block, min(P, (blk + 1) * block)):
+            for s in range(n_slabs):
+                tlo[s] = W
+                thi[s] = -1
+            a = pa[p]
+            pl = pp[p]
+            t0 = pw[p, 0]
+            t1 = pw[p, 1]
+            for k in range(att_off[a], att_off[a + 1]):
+                t = att[k, 4]
+                if t < t0 or t > t1:
+                    continue
+                cx, cz = _place(pl, att[k, 0], att[k, 2])
+                _mark(mask, cx, att[k, 1], cz, att[k, 3], xc, zc, yb, inv_pixel, offset, res,
+                      tlo, thi)
+            m = pm[p]
+            for s in range(n_slabs):
+                nb = 0
+                nv = 0
+                na = 0
+                for w in range(tlo[s], thi[s] + 1):
+                    v = mask[s, w]
+                    if v != 0:
+                        na += _popc(v)
+                        nb += _popc(v & body[m, s, w])
+                        nv += _popc(v & avoid[m, s, w])
+                        mask[s, w] = 0
+                out_b[p, s] = nb
+                out_v[p, s] = nv
+                out_a[p, s] = na
+
+
+@njit(cache=True, parallel=True)
+def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
+                       dmin, tmin, bidx, aidx):
+    P = pa.shape[0]
+    B = es.shape[1]
+    for p in prange(P):
+        a = pa[p]
+        slo = s_off[p]
+        shi = s_off[p + 1]
+        best = np.inf
+        bt = np.nan
+        bb = -1
+        bk = -1
+        for k in range(att_off[a], att_off[a + 1]):
+            if B == 0:
+                break
+            t = np.float64(att[k, 4])
+            # last segment with seg_t0 <= t (binary search; the first if none)
+            lo = slo + 1
+            hi = shi
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if st0[mid] <= att[k, 4]:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            j = lo - 1
+            e = se[j]
+            row0 = e_off[e]
+            nf = e_off[e + 1] - row0
+            f = np.float64(sf0[j]) + (t - np.float64(st0[j])) * np.float64(srate[j])
+            f = min(max(f, 0.0), nf - 1.0)
+            i0 = int(math.floor(f))
+            w = f - i0
+            i1 = min(i0 + 1, nf - 1)
+            c = np.float64(sp[j, 0])
+            s = np.float64(sp[j, 1])
+            tx = np.float64(sp[j, 2])
+            tz = np.float64(sp[j, 3])
+            ax = np.float64(att[k, 0])
+            ay = np.float64(att[k, 1])
+            az = np.float64(att[k, 2])
+            ar = np.float64(att[k, 3])
+            for b in range(B):
+                x = (1.0 - w) * es[row0 + i0, b, 0] + w * es[row0 + i1, b, 0]
+                y = (1.0 - w) * es[row0 + i0, b, 1] + w * es[row0 + i1, b, 1]
+                z = (1.0 - w) * es[row0 + i0, b, 2] + w * es[row0 + i1, b, 2]
+                r = (1.0 - w) * es[row0 + i0, b, 3] + w * es[row0 + i1, b, 3]
+                X = c * x + s * z + tx
+                Z = -s * x + c * z + tz
+                dist = math.sqrt((ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2) - ar - r
+                if dist < best:
+                    best = dist
+                    bt = t
+                    bb = b
+                    bk = k
+        dmin[p] = best
+        tmin[p] = bt
+        bidx[p] = bb
+        aidx[p] = bk
+
+
+class NumbaBackend:
+    """numba implementation; methods take validated arrays and :class:`MaskTables`.
+
+    Parameters
+    ----------
+    block : int
+        Pairs per parallel task of ``pair_overlap`` (each task reuses one
+        scratch mask).
+    """
+
+    name = "numba"
+
+    def __init__(self, block: int = 32):
+        self.block = int(block)
+
+    def describe(self) -> str:
+        from numba import get_num_threads
+        return f"numba (parallel, {get_num_threads()} threads)"
+
+    def rasterise(self, spheres, set_offsets, placements, tab: MaskTables) -> np.ndarray:
+        out = np.zeros((len(placements), tab.n_slabs, tab.words), dtype=np.uint32)
+        with _lock:
+            _rasterise(spheres, set_offsets, placements, tab.xc, tab.zc, tab.yb,
+                       tab.inv_pixel, tab.offset, tab.res, out)
+        return out
+
+    def pair_overlap(self, att, att_off, body, avoid, pa, pm, pp, pw, tab: MaskTables) -> dict:
+        P = len(pa)
+        out = {k: np.zeros((P, tab.n_slabs), dtype=np.int32) for k in ("body", "avoid", "attack")}
+        with _lock:
+            _pair_overlap(att, att_off, body, avoid, pa, pm, pp, pw, tab.xc, tab.zc, tab.yb,
+                          tab.inv_pixel, tab.offset, tab.res, out["body"], out["avoid"],
+                          out["attack"], self.block)
+        return out
+
+    def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa):
+        P = len(pa)
+        dmin = np.empty(P, np.float32)
+        tmin = np.empty(P, np.float32)
+        bidx = np.empty(P, np.int32)
+        aidx = np.empty(P, np.int32)
+        with _lock:
+            _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
+                               dmin, tmin, bidx, aidx)
+        return dmin, tmin, bidx, aidx

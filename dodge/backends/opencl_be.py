@@ -1,0 +1,180 @@
+"""The OpenCL back end of the region-engine kernels (``kernels/*.cl`` via pyopencl).
+
+Why this module exists: DESIGN.md §5 puts the data-parallel steps on OpenCL
+(PoCL on CPU, any GPU driver elsewhere).  This module only marshals arrays
+and launches; the kernels are ``kernels/raster.cl``, ``overlap.cl`` and
+``distance.cl`` (shared code in ``common.h``), and they reproduce
+:mod:`dodge.backends.numpy_ref` bit for bit (distances within 1e-5 m).
+Implements DESIGN.md §4 "Regions and slab masks", "Pruning" and the Vd
+distance of "Evaluation".
+
+Launch shapes: ``rasterise`` and ``pair_overlap`` use one work-group per
+(set or pair, slab) -- so the global size is always a whole number of
+work-groups, as PoCL requires -- and ``pair_min_distance`` one per pair.
+The work-group size and the number of spheres staged in local memory at a
+time are tunables (:class:`OpenCLTuning`); tests use tiny ones so small
+inputs cross work-item and chunk boundaries.
+
+Thread safety: see :mod:`dodge.backends._opencl_runtime` (per-thread queues
+and kernels).  Every call copies its inputs to the device and blocks until
+its results are back.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..engine.masks import MaskTables
+from . import _opencl_runtime as R
+
+__all__ = ["OpenCLBackend", "OpenCLTuning", "GEOM_DTYPE", "PROGRAMS"]
+
+#: Mirrors ``geom_t`` in kernels/common.h.
+GEOM_DTYPE = np.dtype([("res", "<i4"), ("n_slabs", "<i4"), ("words", "<i4"),
+                       ("grp_rows", "<i4"), ("grp_words", "<i4"), ("inv_pixel", "<f4"),
+                       ("offset", "<f4"), ("pad", "<i4")])
+
+#: program file → kernel names.
+PROGRAMS = {"raster.cl": ("rasterise",), "overlap.cl": ("pair_overlap",),
+            "distance.cl": ("pair_min_distance",)}
+
+
+@dataclass(frozen=True)
+class OpenCLTuning:
+    """Launch tunables of the OpenCL back end.
+
+    Parameters
+    ----------
+    work_group_size : int or None
+        Work-items per group for all three kernels; ``None``: 8 on a CPU
+        device, 64 on others.
+    sphere_chunk : int
+        Spheres staged in local memory at a time (rasterise, pair_overlap).
+    build_options : tuple of str
+        Extra compiler options (``-I kernel_dir()`` is always added).
+    """
+
+    work_group_size: int | None = None
+    sphere_chunk: int = 64
+    build_options: tuple = ()
+
+    def __post_init__(self):
+        wg = self.work_group_size
+        if wg is not None and (not isinstance(wg, (int, np.integer)) or wg < 1):
+            raise ValueError(f"OpenCLTuning.work_group_size must be a positive int, got {wg!r}")
+        if not isinstance(self.sphere_chunk, (int, np.integer)) or self.sphere_chunk < 1:
+            raise ValueError(f"OpenCLTuning.sphere_chunk must be a positive int, "
+                             f"got {self.sphere_chunk!r}")
+
+
+def geometry(tab: MaskTables) -> np.ndarray:
+    """The ``geom_t`` struct of ``tab`` (row groups of whole words, see common.h)."""
+    grp_rows = 32 // math.gcd(tab.res, 32)
+    g = np.zeros((), dtype=GEOM_DTYPE)
+    g["res"], g["n_slabs"], g["words"] = tab.res, tab.n_slabs, tab.words
+    g["grp_rows"], g["grp_words"] = grp_rows, grp_rows * tab.res // 32
+    g["inv_pixel"], g["offset"] = tab.inv_pixel, tab.offset
+    return g
+
+
+class OpenCLBackend:
+    """OpenCL implementation; methods take validated arrays and :class:`MaskTables`.
+
+    Parameters
+    ----------
+    device : int, str, pyopencl.Device or None
+        See :func:`dodge.backends._opencl_runtime.pick_device`.
+    work_group_size, sphere_chunk, build_options
+        See :class:`OpenCLTuning`.
+    """
+
+    name = "opencl"
+
+    def __init__(self, device=None, work_group_size=None, sphere_chunk=64, build_options=()):
+        self.rt = R.Runtime(R.pick_device(device))
+        self.cl = self.rt.cl
+        wg = work_group_size
+        if wg is None:
+            wg = 8 if self.rt.is_cpu else 64
+        self.tuning = OpenCLTuning(int(wg), int(sphere_chunk), tuple(build_options))
+        self.wg = self.tuning.work_group_size
+        if self.wg > self.rt.device.max_work_group_size:
+            raise ValueError(f"work_group_size={self.wg} exceeds the device's maximum "
+                             f"{self.rt.device.max_work_group_size}")
+
+    def describe(self) -> str:
+        return f"opencl on {self.rt.describe()}, work-group {self.wg}"
+
+    def build_all(self, extra_options=()):
+        """Build every program now (e.g. with ``("-Werror",)``); returns the programs."""
+        opts = self.tuning.build_options + tuple(extra_options)
+        return {name: self.rt.build(name, opts) for name in PROGRAMS}
+
+    def _kernel(self, prog, name):
+        return self.rt.kernel(prog, name, self.tuning.build_options)
+
+    def _run(self, knl, n_groups, args, outs):
+        q = self.rt.queue()
+        knl.set_args(*args)
+        self.cl.enqueue_nd_range_kernel(q, knl, (n_groups * self.wg,), (self.wg,))
+        for host, buf in outs:
+            self.cl.enqueue_copy(q, host, buf)
+        q.finish()
+
+    def _tables(self, tab):
+        d = self.rt.to_device
+        return d(tab.xc), d(tab.zc), d(tab.yb), geometry(tab)
+
+    # ------------------------------------------------------------------ rasterise
+    def rasterise(self, spheres, set_offsets, placements, tab: MaskTables) -> np.ndarray:
+        S = len(placements)
+        out = np.zeros((S, tab.n_slabs, tab.words), dtype=np.uint32)
+        if S == 0 or len(spheres) == 0:
+            return out
+        d = self.rt.to_device
+        xc, zc, yb, g = self._tables(tab)
+        ob = self.rt.out_buffer(out.nbytes)
+        ch = self.tuning.sphere_chunk
+        L = self.cl.LocalMemory
+        args = (d(spheres), d(set_offsets), d(placements), xc, zc, yb, g, np.int32(ch), ob,
+                L(4 * tab.words), L(16 * ch), L(16 * ch))
+        self._run(self._kernel("raster.cl", "rasterise"), S * tab.n_slabs, args, [(out, ob)])
+        return out
+
+    # ------------------------------------------------------------------ pair_overlap
+    def pair_overlap(self, att, att_off, body, avoid, pa, pm, pp, pw, tab: MaskTables) -> dict:
+        P = len(pa)
+        out = {k: np.zeros((P, tab.n_slabs), dtype=np.int32) for k in ("body", "avoid", "attack")}
+        if P == 0 or len(att) == 0:
+            return out
+        d = self.rt.to_device
+        xc, zc, yb, g = self._tables(tab)
+        obs = [self.rt.out_buffer(out[k].nbytes) for k in ("body", "avoid", "attack")]
+        ch = self.tuning.sphere_chunk
+        L = self.cl.LocalMemory
+        args = (d(att), d(att_off), d(body), d(avoid), d(pa), d(pm), d(pp), d(pw), xc, zc, yb,
+                g, np.int32(ch), *obs, L(4 * tab.words), L(16 * ch), L(16 * ch))
+        outs = [(out[k], b) for k, b in zip(("body", "avoid", "attack"), obs)]
+        self._run(self._kernel("overlap.cl", "pair_overlap"), P * tab.n_slabs, args, outs)
+        return out
+
+    # ------------------------------------------------------------------ pair_min_distance
+    def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa):
+        P = len(pa)
+        dmin = np.full(P, np.inf, np.float32)
+        tmin = np.full(P, np.nan, np.float32)
+        bidx = np.full(P, -1, np.int32)
+        aidx = np.full(P, -1, np.int32)
+        B = es.shape[1]
+        if P == 0 or len(att) == 0 or B == 0:
+            return dmin, tmin, bidx, aidx
+        d = self.rt.to_device
+        outs = [(h, self.rt.out_buffer(h.nbytes)) for h in (dmin, tmin, bidx, aidx)]
+        L = self.cl.LocalMemory
+        args = (d(att), d(att_off), d(es), d(e_off), d(s_off), d(se), d(st0), d(sf0), d(srate),
+                d(sp), d(pa), np.int32(B), *(b for _, b in outs),
+                L(4 * self.wg), L(4 * self.wg), L(4 * self.wg))
+        self._run(self._kernel("distance.cl", "pair_min_distance"), P, args, outs)
+        return dmin, tmin, bidx, aidx
