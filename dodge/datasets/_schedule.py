@@ -113,7 +113,7 @@ def _draw_event(kind: str, rng: np.random.Generator, cfg) -> Event:
         side = 1.0 if kind.endswith("left") else -1.0
         return Event("slip", 0.0, _u(rng, (0.20, 0.35)), _u(rng, (0.05, 0.15)),
                      _u(rng, (0.30, 0.45)),
-                     {"side": side, "shift": _u(rng, (0.03, 0.05)),
+                     {"side": side, "shift": _u(rng, (0.035, 0.05)),
                       "roll": np.radians(_u(rng, cfg.slip_bend_degrees)),
                       "pitch": np.radians(_u(rng, (3.0, 6.0))), "drop": _u(rng, (0.02, 0.04))})
     if kind == "lean":

@@ -28,8 +28,8 @@ from ._curves import build_curves
 from ._pose import pose_clip
 from ._schedule import DODGES, draw_schedule
 
-__all__ = ["SyntheticConfig", "synthetic_skeleton", "synthetic_boxer_clips", "synthetic_boxer",
-           "EVADING_JOINTS", "JOINT_NAMES", "PARENTS"]
+__all__ = ["SyntheticConfig", "SyntheticTake", "synthetic_skeleton", "synthetic_takes",
+           "synthetic_boxer_clips", "synthetic_boxer", "EVADING_JOINTS", "JOINT_NAMES", "PARENTS"]
 
 #: The CMU boxing joint names, in the files' (topological) order.
 JOINT_NAMES = ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase",
@@ -115,7 +115,7 @@ class SyntheticConfig:
     punch_bend_degrees: tuple = (30.0, 36.0)
     duck_hips_drop: tuple = (0.10, 0.16)
     duck_flex_degrees: tuple = (16.0, 28.0)
-    slip_bend_degrees: tuple = (12.0, 20.0)
+    slip_bend_degrees: tuple = (14.0, 20.0)
     lean_back_degrees: tuple = (14.0, 20.0)
 
     def __post_init__(self):
@@ -184,7 +184,7 @@ def _sway_params(rng: np.random.Generator, cfg: SyntheticConfig) -> np.ndarray:
     return p
 
 
-def _annotate(name: str, clip: Clip, events: list, ground: np.ndarray) -> dict:
+def _annotate(clip: Clip, events: list, ground: np.ndarray) -> dict:
     """The clip's ``dodges`` and ``attacks`` lists, with notes measured by FK."""
     fps = clip.fps
     pos = clip.positions()
@@ -227,6 +227,69 @@ def _annotate(name: str, clip: Clip, events: list, ground: np.ndarray) -> dict:
     return {"dodges": dodges, "attacks": attacks}
 
 
+@dataclass(frozen=True, eq=False)
+class SyntheticTake:
+    """One generated clip with what the generator knows about it.
+
+    Attributes
+    ----------
+    clip : Clip
+    annotations : dict
+        The clip's entry of the ``dodge-annotations/1`` document
+        (``{"dodges": [...], "attacks": [...]}``).
+    events : tuple of :class:`._schedule.Event`
+        The timeline the clip was made from (every action, steps and turns
+        included, with its recovery), in time order.
+    ground : (F, 3) float64
+        The root's ground path, world frame: x metres, z metres, heading
+        radians (the way the character faces; the pelvis itself is turned
+        ``pelvis_yaw_degrees`` from it in guard).
+    contacts : (F, 2) bool
+        True where the left / right foot is planted (its ankle and toes keep
+        their world position).
+    pelvis_lowered : (F,) float64, metres
+        How far the pelvis was lowered to keep both feet in reach (0 where
+        the curves needed no help).
+    """
+
+    clip: Clip
+    annotations: dict
+    events: tuple
+    ground: np.ndarray
+    contacts: np.ndarray
+    pelvis_lowered: np.ndarray
+
+
+def synthetic_takes(seed: int = 0, fps: float = 60,
+                    config: SyntheticConfig | None = None) -> list:
+    """The generated clips as :class:`SyntheticTake` records (clips plus contacts).
+
+    Same parameters as :func:`synthetic_boxer_clips`, which is built on it.
+    """
+    cfg = config if config is not None else SyntheticConfig()
+    if not isinstance(cfg, SyntheticConfig):
+        raise TypeError(f"config must be a SyntheticConfig, got {type(cfg).__name__}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"synthetic_boxer_clips: fps must be positive, got {fps}")
+    seed = int(seed)
+    sk = synthetic_skeleton()
+    takes = []
+    for k in range(int(cfg.n_clips)):
+        rng = np.random.default_rng([abs(seed), int(seed < 0), k])
+        events = draw_schedule(cfg, rng)
+        sway = _sway_params(rng, cfg)
+        curves = build_curves(events, cfg, float(fps), cfg.clip_seconds, sway)
+        root_pos, rot, lowered = pose_clip(sk, curves, cfg, float(fps))
+        clip = Clip(f"synth-{k + 1}", float(fps), sk, root_pos, rot)
+        for a in (curves["ground"], lowered):
+            a.setflags(write=False)
+        contacts = np.ascontiguousarray(curves["planted"].T)
+        contacts.setflags(write=False)
+        takes.append(SyntheticTake(clip, _annotate(clip, events, curves["ground"]),
+                                   tuple(events), curves["ground"], contacts, lowered))
+    return takes
+
+
 def synthetic_boxer_clips(seed: int = 0, fps: float = 60, config: SyntheticConfig | None = None):
     """Generate the synthetic boxing clips and their annotations.
 
@@ -234,7 +297,8 @@ def synthetic_boxer_clips(seed: int = 0, fps: float = 60, config: SyntheticConfi
     ----------
     seed : int
         Seeds every random draw (timings, amplitudes, order of actions);
-        the same seed gives bit-identical arrays, at any ``fps``.
+        the same seed gives bit-identical arrays, and the same timeline at
+        any ``fps``.
     fps : float
         Frame rate of the clips.
     config : SyntheticConfig, optional
@@ -251,33 +315,21 @@ def synthetic_boxer_clips(seed: int = 0, fps: float = 60, config: SyntheticConfi
         A ``dodge-annotations/1`` document: per clip, ``dodges`` with
         ``start``/``end`` seconds (body starts to move away / is furthest
         away), ``kind`` (``duck``, ``slip-lean``, ``lean-pull``,
-        ``side-step``), ``grade``, ``note`` (measured head displacement),
-        ``side`` where it has one and the evading joints; ``attacks``
-        (``kind`` ``punch``, start of the punch to full extension) with the
-        striking hand and forearm.
+        ``side-step``), ``grade`` (``strong`` from 18 cm of head travel),
+        ``note`` (the head's measured displacement), ``side`` where it has
+        one and the evading joints; ``attacks`` (``kind`` ``punch``, from
+        the start of the punch to full extension, ``note`` ``jab`` or
+        ``cross``) with the striking hand and forearm.
     """
-    cfg = config if config is not None else SyntheticConfig()
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"synthetic_boxer_clips: fps must be positive, got {fps}")
-    seed = int(seed)
-    sk = synthetic_skeleton()
-    clips, doc = [], {}
-    for k in range(int(cfg.n_clips)):
-        rng = np.random.default_rng([abs(seed), int(seed < 0), k])
-        events = draw_schedule(cfg, rng)
-        sway = _sway_params(rng, cfg)
-        curves = build_curves(events, cfg, float(fps), cfg.clip_seconds, sway)
-        root_pos, rot, _ = pose_clip(sk, curves, cfg, float(fps))
-        name = f"synth-{k + 1}"
-        clip = Clip(name, float(fps), sk, root_pos, rot)
-        clips.append(clip)
-        doc[name] = _annotate(name, clip, events, curves["ground"])
-    about = (f"Synthetic shadow-boxing made by dodge.datasets.synthetic_boxer_clips(seed={seed}, "
+    takes = synthetic_takes(seed, fps, config)
+    about = (f"Synthetic shadow-boxing made by dodge.datasets.synthetic_boxer_clips(seed={int(seed)}, "
              f"fps={fps:g}). Dodge ranges run from the moment the body starts to move away "
              "(start) to the moment it is furthest away (end); notes give the head's measured "
              "displacement. Attack ranges run from the start of a punch to its full extension. "
              "Times are seconds from the first frame.")
-    return clips, {"format": "dodge-annotations/1", "about": about, "clips": doc}
+    doc = {"format": "dodge-annotations/1", "about": about,
+           "clips": {t.clip.name: t.annotations for t in takes}}
+    return [t.clip for t in takes], doc
 
 
 def synthetic_boxer(seed: int = 0, fps: float = 60, config: SyntheticConfig | None = None):
