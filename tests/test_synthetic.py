@@ -6,14 +6,20 @@ timeline) is only used to say *where* to measure.
 """
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
 import pytest
 
 from dodge.annotations import load_annotations
-from dodge.datasets import (SyntheticConfig, synthetic_boxer, synthetic_boxer_clips,
-                            synthetic_skeleton, synthetic_takes)
+from dodge.datasets import (
+    SyntheticConfig,
+    synthetic_boxer,
+    synthetic_boxer_clips,
+    synthetic_skeleton,
+    synthetic_takes,
+)
 from dodge.motion import quat as Q
 
 CMU_NAMES = ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg",
@@ -43,7 +49,7 @@ def fk(takes):
 
 
 def _frame(t: float, fps: float) -> int:
-    return int(round(t * fps))
+    return int(np.rint(t * fps))
 
 
 def _to_heading(v: np.ndarray, heading: float) -> np.ndarray:
@@ -165,11 +171,11 @@ def test_guard_between_actions(takes):
         ev = t.events
         assert ev[0].t0 >= 0.5 - 1e-9
         assert t.clip.duration - ev[-1].t1 >= 0.5 - 1e-9
-        for a, b in zip(ev, ev[1:]):
+        for a, b in itertools.pairwise(ev):
             assert b.t0 - a.t1 >= 0.5 - 1e-9, (a.kind, b.kind)
         ranges = sorted((x["start"], x["end"]) for x in
                         t.annotations["dodges"] + t.annotations["attacks"])
-        for (s0, e0), (s1, e1) in zip(ranges, ranges[1:]):
+        for (s0, e0), (s1, e1) in itertools.pairwise(ranges):
             assert s1 - e0 > 0.5
 
 
@@ -249,28 +255,46 @@ def test_rotations_unit_and_smooth(takes, fk):
 # ----------------------------------------------------------------------------- feet and heights
 
 
+def _check_planted_feet(t, pos, site):
+    """Planted feet: toes within 2 cm of the ground, no slide over 1 cm per plant."""
+    sk = t.clip.skeleton
+    for k, side in enumerate(("Left", "Right")):
+        ankle = pos[:, sk.index(side + "Foot")].astype(np.float64)
+        toe = pos[:, sk.index(side + "ToeBase")].astype(np.float64)
+        tip = site[:, sk.index(side + "ToeBase")].astype(np.float64)
+        planted = t.contacts[:, k]
+        assert toe[planted, 1].max() <= 0.02 and tip[planted, 1].max() <= 0.02
+        assert toe[planted, 1].min() >= 0.0
+        runs = _runs(planted)
+        assert len(runs) >= 6
+        for a, b in runs:
+            for p in (ankle, toe, tip):
+                slide = np.linalg.norm(p[a:b] - p[a], axis=-1).max()
+                assert slide <= 0.01, (t.clip.name, side, a, b, slide)
+        # Between plants the foot lifts a few cm and lands elsewhere.
+        for (_, b0), (a1, _) in itertools.pairwise(runs):
+            lift = toe[b0:a1, 1].max() - toe[b0 - 1, 1]
+            assert 0.02 < lift < 0.08
+            assert np.linalg.norm(toe[a1] - toe[b0 - 1]) > 0.05
+
+
 def test_planted_feet_stay_on_the_ground(takes, fk):
     for t, (pos, site) in zip(takes, fk):
-        sk = t.clip.skeleton
         assert t.contacts.mean() > 0.8
-        for k, side in enumerate(("Left", "Right")):
-            ankle = pos[:, sk.index(side + "Foot")].astype(np.float64)
-            toe = pos[:, sk.index(side + "ToeBase")].astype(np.float64)
-            tip = site[:, sk.index(side + "ToeBase")].astype(np.float64)
-            planted = t.contacts[:, k]
-            assert toe[planted, 1].max() <= 0.02 and tip[planted, 1].max() <= 0.02
-            assert toe[planted, 1].min() >= 0.0
-            runs = _runs(planted)
-            assert len(runs) >= 6
-            for a, b in runs:
-                for p in (ankle, toe, tip):
-                    slide = np.linalg.norm(p[a:b] - p[a], axis=-1).max()
-                    assert slide <= 0.01, (t.clip.name, side, a, b, slide)
-            # Between plants the foot lifts a few cm and lands elsewhere.
-            for (a0, b0), (a1, b1) in zip(runs, runs[1:]):
-                lift = toe[b0:a1, 1].max() - toe[b0 - 1, 1]
-                assert 0.02 < lift < 0.08
-                assert np.linalg.norm(toe[a1] - toe[b0 - 1]) > 0.05
+        _check_planted_feet(t, pos, site)
+
+
+def test_pelvis_lowered_where_steps_are_too_long():
+    """Long steps from a tall stance: the pelvis gives way, the feet still do not slide."""
+    cfg = SyntheticConfig(n_clips=1, step_length=(0.45, 0.5), hips_height=0.97)
+    (t,) = synthetic_takes(seed=0, config=cfg)
+    assert t.pelvis_lowered.max() > 0.03
+    pos, site = t.clip.positions(end_sites=True)
+    _check_planted_feet(t, pos, site)
+    assert 0.70 <= pos[:, 0, 1].min()
+    q = t.clip.rotations.astype(np.float64)
+    step = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], -1)), 0, 1)))
+    assert step.max() < 15.0
 
 
 def test_feet_never_below_ground(fk):

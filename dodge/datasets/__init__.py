@@ -1,6 +1,22 @@
-"""Data sets that ship with dodge: the synthetic shadow-boxer (no external files)."""
-from .synthetic import (SyntheticConfig, SyntheticTake, synthetic_boxer,  # noqa: F401
-                        synthetic_boxer_clips, synthetic_skeleton, synthetic_takes)
+"""Data sets that ship with dodge: the synthetic shadow-boxer (no external files).
 
-__all__ = ["SyntheticConfig", "SyntheticTake", "synthetic_skeleton", "synthetic_takes",
-           "synthetic_boxer_clips", "synthetic_boxer"]
+See :mod:`dodge.datasets.synthetic`; DESIGN.md §3 takes its clips and
+annotations as the input of the offline build.
+"""
+from .synthetic import (
+    SyntheticConfig,
+    SyntheticTake,
+    synthetic_boxer,
+    synthetic_boxer_clips,
+    synthetic_skeleton,
+    synthetic_takes,
+)
+
+__all__ = [
+    "SyntheticConfig",
+    "SyntheticTake",
+    "synthetic_boxer",
+    "synthetic_boxer_clips",
+    "synthetic_skeleton",
+    "synthetic_takes",
+]

@@ -19,7 +19,7 @@ import numpy as np
 from ._ik import rot_y
 from ._schedule import LOCOMOTION, Event
 
-__all__ = ["build_curves", "smoothstep", "ramp"]
+__all__ = ["build_curves", "ramp", "smoothstep"]
 
 
 def smoothstep(u: np.ndarray) -> np.ndarray:
@@ -145,7 +145,7 @@ def build_curves(events: list, cfg, fps: float, duration: float, sway: np.ndarra
         world ankle targets; ``foot_yaw`` (2, F) rad; ``planted`` (2, F)
         bool.  Index 0 is the left (lead) side, 1 the right (rear).
     """
-    F = int(round(duration * fps)) + 1
+    F = int(np.rint(duration * fps)) + 1
     t = np.arange(F) / fps
     c = {"t": t}
     _locomotion(t, events, cfg, c)

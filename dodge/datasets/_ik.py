@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["normalize3", "rot_y", "two_bone_ik", "bend_to_distance"]
+__all__ = ["bend_to_distance", "normalize3", "rot_y", "two_bone_ik"]
 
 
 def normalize3(v: np.ndarray) -> np.ndarray:

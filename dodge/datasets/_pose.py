@@ -34,7 +34,7 @@ def _apply(r: np.ndarray, v) -> np.ndarray:
         else np.einsum("fij,fj->fi", r, v)
 
 
-def _leg_clearance(hip_y_free, hips_pos, r_hips, skel, c, cfg):
+def _leg_clearance(window_frames, hips_pos, r_hips, skel, c, cfg):
     """Metres to lower the pelvis per frame so each ankle target stays in reach."""
     F = hips_pos.shape[0]
     need = np.zeros(F)
@@ -52,7 +52,7 @@ def _leg_clearance(hip_y_free, hips_pos, r_hips, skel, c, cfg):
     if not np.any(need > 0):
         return need
     # Max filter then a shorter box filter: smooth and never below ``need``.
-    k = max(int(round(hip_y_free * 0.5)), 1)
+    k = max(int(np.rint(window_frames * 0.5)), 1)
     pad = np.pad(need, k, mode="edge")
     win = np.lib.stride_tricks.sliding_window_view(pad, 2 * k + 1).max(axis=1)
     ker = np.ones(2 * k + 1) / (2 * k + 1)

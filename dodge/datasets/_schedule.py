@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Event", "draw_schedule", "LOCOMOTION", "DODGES"]
+__all__ = ["DODGES", "LOCOMOTION", "Event", "draw_schedule"]
 
 #: Event kinds that move the feet and the root on the ground.
 LOCOMOTION = ("step", "turn", "side-step")

@@ -1,7 +1,7 @@
 """The embedded default data set: a synthetic shadow-boxer.
 
-The quick start and ``dodge demo`` must run without the CMU files (which
-the project may not redistribute), so the project makes its own motion set,
+The quick start and ``dodge demo`` must run without the CMU files (they
+live outside the repository), so the project makes its own motion set,
 deterministically and with NumPy only: a boxer on the CMU boxing skeleton
 (21 joints, the same names and topology, its own round-number bone lengths
 for a 1.75 m adult) who stands in guard with a rhythmic bounce, shuffles
@@ -28,8 +28,17 @@ from ._curves import build_curves
 from ._pose import pose_clip
 from ._schedule import DODGES, draw_schedule
 
-__all__ = ["SyntheticConfig", "SyntheticTake", "synthetic_skeleton", "synthetic_takes",
-           "synthetic_boxer_clips", "synthetic_boxer", "EVADING_JOINTS", "JOINT_NAMES", "PARENTS"]
+__all__ = [
+    "EVADING_JOINTS",
+    "JOINT_NAMES",
+    "PARENTS",
+    "SyntheticConfig",
+    "SyntheticTake",
+    "synthetic_boxer",
+    "synthetic_boxer_clips",
+    "synthetic_skeleton",
+    "synthetic_takes",
+]
 
 #: The CMU boxing joint names, in the files' (topological) order.
 JOINT_NAMES = ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase",
@@ -192,8 +201,8 @@ def _annotate(clip: Clip, events: list, ground: np.ndarray) -> dict:
     head = pos[:, sk.index("Head")]
     dodges, attacks = [], []
     for e in events:
-        f0 = int(round(e.t0 * fps))
-        f1 = min(int(round(e.t_extreme * fps)), clip.n_frames - 1)
+        f0 = int(np.rint(e.t0 * fps))
+        f1 = min(int(np.rint(e.t_extreme * fps)), clip.n_frames - 1)
         yaw = ground[f0, 2]
         # World displacement of the head in the heading frame at the start: x left, z forward.
         d = head[f1].astype(np.float64) - head[f0]
