@@ -1,0 +1,1 @@
+"""Motion graph: frame distance, transitions, edges (DESIGN.md §4 "Motion graph")."""

@@ -1,0 +1,129 @@
+"""numba kernels of the Kovar frame distance matrix and its local minima.
+
+Why a separate module: :mod:`dodge.graph.distance` holds the specification
+(NumPy) and the input checks; this file holds only the compiled loops of the
+``"numba"`` back end (DESIGN.md §4 "Motion graph", §5) and of the local
+minimum search of :mod:`dodge.graph.transitions`, so that importing those
+modules compiles nothing.
+
+The frame pair cross sums are matrix products and stay with BLAS (NumPy):
+hand-written numba loops were 8x slower per core here.  What numba does is
+the part BLAS cannot: the window sums along diagonals, fused with Kovar's
+closed form, and the neighbourhood minimum filter.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(inline="always")
+def _finish_row(axx, axz, ayy, xa, za, c, mxb, mzb, cb, inv_w, orow):  # pragma: no cover
+    for j in range(orow.shape[0]):
+        p = axx[j] - (xa * mxb[j] + za * mzb[j]) * inv_w
+        q = axz[j] - (xa * mzb[j] - za * mxb[j]) * inv_w
+        d = c + cb[j] - 2.0 * ayy[j] - 2.0 * np.sqrt(p * p + q * q)
+        orow[j] = np.float32(np.sqrt(max(d, 0.0) * inv_w))
+
+
+@njit(inline="always")
+def _direct_row(s, wk, i, acc, NB):  # pragma: no cover
+    """``acc[j] = sum_k wk[k] s[i+k, j+k]`` (the diagonal window sum, term by term)."""
+    for j in range(NB):
+        acc[j] = 0.0
+    for k in range(wk.shape[0]):
+        w = wk[k]
+        r = s[i + k]
+        for j in range(NB):
+            acc[j] += w * r[j + k]
+
+
+@njit(inline="always")
+def _roll_row(s, w, K, i, old, new, NB):  # pragma: no cover
+    """Uniform weights ``w``: window ``(i, j)`` = window ``(i-1, j-1)`` + the frame
+    pair entering - the frame pair leaving; column 0 directly."""
+    acc = 0.0
+    for k in range(K):
+        acc += w * s[i + k, k]
+    new[0] = acc
+    add = s[i + K - 1]
+    sub = s[i - 1]
+    for j in range(1, NB):
+        new[j] = old[j - 1] + (w * add[j + K - 1] - w * sub[j - 1])
+
+
+@njit(nogil=True, cache=True)
+def window_combine(sxx, sxz, syy, wk, uniform, mxa, mza, ca, mxb, mzb, cb, inv_w,
+                   out, group):  # pragma: no cover - compiled
+    """Window the cross sums along diagonals and finish Kovar's closed form.
+
+    ``sxx, sxz, syy (NA+K-1, NB+K-1)`` float64 cross sums of the frame pairs
+    (``Sxx[a,b] = sum_j wj (xa xb + za zb)``, ``Sxz[a,b] = sum_j wj (xa zb - za xb)``,
+    ``Syy[a,b] = sum_j wj ya yb``, from BLAS matrix products);
+    ``wk (K,)`` window weights (``uniform``: all equal, which allows the
+    rolling update); ``mxa, mza, ca (NA,)`` and ``mxb, mzb, cb (NB,)`` float64
+    windowed first moments and centred squared norms (``distance._Prepared``);
+    ``inv_w`` = 1 / total weight.  Writes the RMS distance in metres to
+    ``out (NA, NB)`` float32.  Rows go in groups of ``group``: the first row
+    of a group is summed term by term, the others (uniform weights only) by
+    the rolling update, so rounding never accumulates over more than
+    ``group`` rows.  Serial and ``nogil``: the caller runs one call per
+    thread on separate row strips (see ``distance._numba_backend``).
+    """
+    NA, NB = out.shape
+    K = wk.shape[0]
+    w = wk[0]
+    for g in range((NA + group - 1) // group):
+        i0 = g * group
+        i1 = min(NA, i0 + group)
+        bx = np.empty((2, NB))
+        bz = np.empty((2, NB))
+        by = np.empty((2, NB))
+        for i in range(i0, i1):
+            cur = (i - i0) % 2
+            if i == i0 or not uniform:
+                _direct_row(sxx, wk, i, bx[cur], NB)
+                _direct_row(sxz, wk, i, bz[cur], NB)
+                _direct_row(syy, wk, i, by[cur], NB)
+            else:
+                _roll_row(sxx, w, K, i, bx[1 - cur], bx[cur], NB)
+                _roll_row(sxz, w, K, i, bz[1 - cur], bz[cur], NB)
+                _roll_row(syy, w, K, i, by[1 - cur], by[cur], NB)
+            _finish_row(bx[cur], bz[cur], by[cur], mxa[i], mza[i], ca[i], mxb, mzb, cb,
+                        inv_w, out[i])
+
+
+@njit(parallel=True, cache=True)
+def row_min_filter(D, n, out):  # pragma: no cover - compiled
+    """``out[i, j] = min(D[i, j-n : j+n+1])`` (clipped to the row), float32."""
+    R, C = D.shape
+    for i in prange(R):
+        row = D[i]
+        m = out[i]
+        for j in range(C):
+            m[j] = row[j]
+        for d in range(1, n + 1):
+            for j in range(C - d):
+                if row[j + d] < m[j]:
+                    m[j] = row[j + d]
+            for j in range(d, C):
+                if row[j - d] < m[j]:
+                    m[j] = row[j - d]
+
+
+@njit(parallel=True, cache=True)
+def local_minima_at(D, rowmin, n, ii, jj, out):  # pragma: no cover - compiled
+    """For each candidate ``(ii[c], jj[c])`` of ``D (R, C)``: is ``D`` there <= every
+    value within ``±n`` rows and columns (clipped to ``D``)?  ``rowmin`` is
+    :func:`row_min_filter` of ``D``; writes ``out (P,)`` bool."""
+    R = D.shape[0]
+    for c in prange(ii.shape[0]):
+        i = ii[c]
+        j = jj[c]
+        v = D[i, j]
+        ok = True
+        for r in range(max(0, i - n), min(R, i + n + 1)):
+            if rowmin[r, j] < v:
+                ok = False
+                break
+        out[c] = ok
