@@ -108,7 +108,7 @@ def transitions_slow(positions_list, fps, config, backend="numpy"):
     """
     from dodge.graph.distance import frame_distance, taper_weights
 
-    K = max(1, int(round(config.window_s * fps)))
+    K = max(1, int(round(config.window_s * fps)))  # noqa: RUF046 (numpy 1.x round gives a float)
     n = K if config.neighbourhood is None else config.neighbourhood
     wk = taper_weights(K) if config.window_weights == "taper" else None
     out = []

@@ -9,14 +9,33 @@ import numpy as np
 import pytest
 
 from dodge.errors import BackendUnavailable
-from dodge.graph.distance import (BACKENDS, frame_distance, kovar_align, pair_distance,
-                                  taper_weights, window_frames)
+from dodge.graph.distance import (
+    BACKENDS,
+    frame_distance,
+    kovar_align,
+    pair_distance,
+    taper_weights,
+    window_frames,
+)
 from dodge.graph.transitions import TransitionConfig, allowed_windows, find_transitions
 
 from .naive import kovar_distance_slow, local_minima_slow, transitions_slow
 
-BACKEND_NAMES = sorted(BACKENDS)
 RTOL, ATOL = 1e-4, 1e-6  # RMS metres: relative, and absolute near zero
+
+
+def _usable(name):
+    try:
+        frame_distance(np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), K=1, backend=name)
+    except BackendUnavailable as exc:
+        return str(exc)
+    return None
+
+
+_WHY_NOT = {name: _usable(name) for name in sorted(BACKENDS)}
+#: every back end; "opencl" is marked and skips (with the reason) where no device exists
+BACKEND_NAMES = [pytest.param(n, marks=([pytest.mark.opencl] if n == "opencl" else []) + (
+    [pytest.mark.skip(reason=_WHY_NOT[n])] if _WHY_NOT[n] else [])) for n in sorted(BACKENDS)]
 
 
 def assert_close(got, want, rtol=RTOL, atol=ATOL):
@@ -90,7 +109,7 @@ def test_backends_agree_on_a_larger_matrix(backend):
 def test_blocks_equal_the_whole_matrix(backend, clips):
     A, B = clips
     full = frame_distance(A, B, K=3, backend=backend)
-    for rows, cols in [((0, 1), (0, 31)), ((5, 38), (7, 8)), (slice(3, 20), range(0, 31)),
+    for rows, cols in [((0, 1), (0, 31)), ((5, 38), (7, 8)), (slice(3, 20), range(31)),
                        ((38, 38), (0, 31))]:
         part = frame_distance(A, B, K=3, backend=backend, rows=rows, cols=cols)
         r = rows if isinstance(rows, slice) else slice(*rows) if isinstance(rows, tuple) else rows
@@ -182,8 +201,10 @@ def test_bad_inputs_name_the_field(clips):
         frame_distance(A, B, K=3, cols=slice(0, 10, 2))
     with pytest.raises(ValueError, match="unknown backend"):
         frame_distance(A, B, K=3, backend="cuda")
-    with pytest.raises(BackendUnavailable):
-        frame_distance(A, B, K=3, backend="opencl")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DODGE_OPENCL_DEVICE", "no-such-device-anywhere")
+        with pytest.raises(BackendUnavailable):
+            frame_distance(A, B, K=3, backend="opencl")
     with pytest.raises(ValueError, match=r"j\[0\] = 31 is not a window start"):
         pair_distance(A, B, [0], [31], K=3)
 
@@ -211,6 +232,9 @@ def test_local_minimum_reference_on_a_tiny_matrix():
     assert local_minima_slow(D, 0).all()
 
 
+_SLOW: dict = {}
+
+
 @pytest.mark.parametrize("backend", BACKEND_NAMES)
 @pytest.mark.parametrize("block,neighbourhood,threshold", [(23, None, 10.0), (7, 2, 10.0),
                                                           (1000, 3, 0.05), (16, 0, 0.03)])
@@ -221,7 +245,9 @@ def test_transitions_equal_brute_force_across_block_borders(motion_set, backend,
     cfg = TransitionConfig(threshold=threshold, neighbourhood=neighbourhood, block=block,
                            backend=backend, exclude=exclude)
     tr = find_transitions(motion_set, 15.0, cfg)
-    want = transitions_slow(motion_set, 15.0, cfg)
+    if block not in _SLOW:  # the brute force does not depend on the back end
+        _SLOW[block] = transitions_slow(motion_set, 15.0, cfg)
+    want = _SLOW[block]
     assert len(want) > 0
     assert tr.as_tuples() == want
     assert tr.stats["kept"] == len(tr) and tr.stats["pairs_core"] == sum(
@@ -243,7 +269,9 @@ def test_planted_near_copy_is_found_with_its_alignment(motion_set):
     got = tr.as_tuples()
     assert (0, 40, 1, 70) in got and (1, 70, 0, 40) in got
     k = got.index((0, 40, 1, 70))
-    assert tr.dist[k] < 3e-3
+    assert tr.dist[k] < 3e-3 and tr["dist"] is tr.dist and tr["K"] == K
+    with pytest.raises(KeyError, match="fields are"):
+        tr["nope"]
     # the landing window, moved by (theta, x0, z0), lies on the leaving one
     moved = rigid(B[70:75], tr.theta[k], tr.x0[k], tr.z0[k])
     assert np.sqrt(((moved - A[40:45]) ** 2).sum(-1).mean()) == pytest.approx(tr.dist[k], abs=1e-5)
@@ -308,7 +336,7 @@ def test_real_boxing_backends_and_slow_reference_agree(boxing):
     B = _boxing_positions(boxing / "box-2.bvh", 300)
     K = 20
     ref = frame_distance(A, B, K=K, backend="numpy")
-    for name in BACKEND_NAMES:
+    for name in (n for n, why in _WHY_NOT.items() if why is None):
         assert_close(frame_distance(A, B, K=K, backend=name), ref, rtol=1e-5)
     rng = np.random.default_rng(0)
     for i, j in zip(rng.integers(0, ref.shape[0], 3), rng.integers(0, ref.shape[1], 3)):

@@ -13,6 +13,8 @@ closed form, and the neighbourhood minimum filter.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from numba import njit, prange
 
@@ -104,11 +106,9 @@ def row_min_filter(D, n, out):  # pragma: no cover - compiled
             m[j] = row[j]
         for d in range(1, n + 1):
             for j in range(C - d):
-                if row[j + d] < m[j]:
-                    m[j] = row[j + d]
+                m[j] = min(m[j], row[j + d])
             for j in range(d, C):
-                if row[j - d] < m[j]:
-                    m[j] = row[j - d]
+                m[j] = min(m[j], row[j - d])
 
 
 @njit(parallel=True, cache=True)
@@ -127,3 +127,74 @@ def local_minima_at(D, rowmin, n, ii, jj, out):  # pragma: no cover - compiled
                 ok = False
                 break
         out[c] = ok
+
+
+_STRIP = 128  # output rows per numba call: bounds the float64 cross-sum buffers
+_GROUP = 16   # rows per rolling group in the numba windowing (see window_combine)
+
+
+def _blas_this_thread_single() -> None:
+    """Ask NumPy's OpenBLAS to use one thread for calls from this thread only
+    (``openblas_set_num_threads_local``, OpenBLAS >= 0.3.27); a no-op where
+    NumPy uses another BLAS.  Other threads of the process are unaffected."""
+    global _BLAS_LOCAL
+    if _BLAS_LOCAL is None:
+        _BLAS_LOCAL = False
+        import ctypes
+        from pathlib import Path
+        libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
+        for lib in sorted(libs.glob("*openblas*.so*")):
+            try:
+                fn = ctypes.CDLL(str(lib)).openblas_set_num_threads_local
+            except (OSError, AttributeError):
+                continue
+            fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
+            _BLAS_LOCAL = fn
+            break
+    if _BLAS_LOCAL:
+        _BLAS_LOCAL(1)
+
+
+_BLAS_LOCAL = None
+
+
+def run(p) -> np.ndarray:
+    """The ``"numba"`` back end on a ``distance._Prepared`` block ``p``; returns
+    ``p.shape`` float32 RMS metres.
+
+    Per strip of rows, cross sums by BLAS then one ``nogil`` numba
+    kernel (diagonal window sums + closed form); strips run on a pool of
+    ``numba.get_num_threads()`` Python threads.  (BLAS and a ``prange``
+    kernel in turn fight over the cores, OpenBLAS threads spin after each
+    call; so each worker asks OpenBLAS for one thread, for itself only.)"""
+    import numba
+    NA, NB = p.shape
+    K = p.K
+    out = np.empty((NA, NB), np.float32)
+    if NA == 0 or NB == 0:
+        return out
+    uniform = bool(np.all(p.wk == p.wk[0]))
+    starts = list(range(0, NA, _STRIP))
+    n_workers = max(1, min(numba.get_num_threads(), len(starts)))
+
+    def work(w):
+        if n_workers > 1:
+            _blas_this_thread_single()
+        rows = min(NA, _STRIP) + K - 1
+        sxx, sxz, syy = (np.empty((rows, NB + K - 1)) for _ in range(3))
+        for s in starts[w::n_workers]:
+            e = min(NA, s + _STRIP)
+            m = e - s + K - 1
+            np.matmul(p.LA[s:s + m], p.RX, out=sxx[:m])
+            np.matmul(p.LA[s:s + m], p.RZ, out=sxz[:m])
+            np.matmul(p.LY[s:s + m], p.RY, out=syy[:m])
+            window_combine(sxx[:m], sxz[:m], syy[:m], p.wk, uniform, p.mxa[s:e],
+                           p.mza[s:e], p.ca[s:e], p.mxb, p.mzb, p.cb, p.inv_w,
+                           out[s:e], _GROUP)
+
+    if n_workers == 1:
+        work(0)
+    else:
+        with ThreadPoolExecutor(n_workers) as ex:
+            list(ex.map(work, range(n_workers)))  # list(): re-raise a worker's error
+    return out

@@ -5,8 +5,10 @@ Gleicher & Pighin 2002, §3.1) joins two clips where a window of ``K``
 frames of one looks like a window of the other after the best rigid 2D
 alignment.  Computing that distance for every pair of windows is the costly
 part of the build, so it is written here as matrix products plus sums along
-diagonals, with one NumPy reference (the specification) and a numba back end
-(DESIGN.md §5), chosen by name through :data:`BACKENDS`.
+diagonals, with one NumPy reference (the specification), a numba back end
+(BLAS products, numba diagonal sums; ``_distance_numba.py``) and an OpenCL
+one (``kernels/framedist.cl``), chosen by name through :data:`BACKENDS`
+(DESIGN.md §5).
 
 The distance
 ------------
@@ -39,14 +41,19 @@ distance is invariant to that), which keeps the cancellation small.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
 from ..errors import BackendUnavailable
 
-__all__ = ["frame_distance", "kovar_align", "pair_distance", "window_frames",
-           "taper_weights", "BACKENDS", "available_backends"]
+__all__ = [
+    "BACKENDS",
+    "available_backends",
+    "frame_distance",
+    "kovar_align",
+    "pair_distance",
+    "taper_weights",
+    "window_frames",
+]
 
 
 def window_frames(fps: float, window_s: float = 1.0 / 3.0) -> int:
@@ -55,7 +62,7 @@ def window_frames(fps: float, window_s: float = 1.0 / 3.0) -> int:
         raise ValueError(f"fps must be a positive number, got {fps!r}")
     if not (np.isfinite(window_s) and window_s > 0):
         raise ValueError(f"window_s must be a positive number of seconds, got {window_s!r}")
-    return max(1, int(round(window_s * fps)))
+    return max(1, int(round(window_s * fps)))  # noqa: RUF046 (numpy 1.x round gives a float)
 
 
 def taper_weights(K: int) -> np.ndarray:
@@ -313,79 +320,68 @@ def _numpy_backend(p: _Prepared) -> np.ndarray:
     return np.sqrt(np.maximum(D, 0.0) * p.inv_w).astype(np.float32)
 
 
-_STRIP = 128  # output rows per numba call: bounds the float64 cross-sum buffers
-_GROUP = 16   # rows per rolling group in the numba windowing (see window_combine)
-
-
-def _blas_this_thread_single() -> None:
-    """Ask NumPy's OpenBLAS to use one thread for calls from this thread only
-    (``openblas_set_num_threads_local``, OpenBLAS >= 0.3.27); a no-op where
-    NumPy uses another BLAS.  Other threads of the process are unaffected."""
-    global _BLAS_LOCAL
-    if _BLAS_LOCAL is None:
-        _BLAS_LOCAL = False
-        import ctypes
-        from pathlib import Path
-        libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
-        for lib in sorted(libs.glob("*openblas*.so*")):
-            try:
-                fn = ctypes.CDLL(str(lib)).openblas_set_num_threads_local
-            except (OSError, AttributeError):
-                continue
-            fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
-            _BLAS_LOCAL = fn
-            break
-    if _BLAS_LOCAL:
-        _BLAS_LOCAL(1)
-
-
-_BLAS_LOCAL = None
-
-
 def _numba_backend(p: _Prepared) -> np.ndarray:
-    """numba: per strip of rows, cross sums by BLAS then one ``nogil`` numba
-    kernel (diagonal window sums + closed form); strips run on a pool of
-    ``numba.get_num_threads()`` Python threads.  (BLAS and a ``prange``
-    kernel in turn fight over the cores, OpenBLAS threads spin after each
-    call; so each worker asks OpenBLAS for one thread, for itself only.)"""
-    import numba
+    """numba: BLAS cross sums + numba diagonal windowing, by strips (``_distance_numba.run``)."""
+    from . import _distance_numba
+    return _distance_numba.run(p)
 
-    from . import _distance_numba as nb
+
+def _opencl_backend(p: _Prepared) -> np.ndarray:
+    """OpenCL (``kernels/framedist.cl``): cross sums, then windowing + closed form, float64.
+
+    The device is :func:`dodge.backends._opencl_runtime.pick_device` (first GPU,
+    else CPU; ``$DODGE_OPENCL_DEVICE`` to choose); it must support fp64.
+    """
+    from ..backends import _opencl_runtime as R
+    cl = R.import_cl()
+    dev = R.pick_device()
+    rt = _OCL.get(dev.int_ptr)
+    if rt is None:
+        if "cl_khr_fp64" not in dev.extensions:
+            raise BackendUnavailable(f"frame_distance: OpenCL device {dev.name.strip()!r} has "
+                                     "no fp64 (cl_khr_fp64), which the distance needs")
+        rt = _OCL[dev.int_ptr] = R.Runtime(dev)
     NA, NB = p.shape
-    K = p.K
     out = np.empty((NA, NB), np.float32)
     if NA == 0 or NB == 0:
         return out
-    uniform = bool(np.all(p.wk == p.wk[0]))
-    starts = list(range(0, NA, _STRIP))
-    n_workers = max(1, min(numba.get_num_threads(), len(starts)))
-
-    def work(w):
-        if n_workers > 1:
-            _blas_this_thread_single()
-        rows = min(NA, _STRIP) + K - 1
-        sxx, sxz, syy = (np.empty((rows, NB + K - 1)) for _ in range(3))
-        for s in starts[w::n_workers]:
-            e = min(NA, s + _STRIP)
-            m = e - s + K - 1
-            np.matmul(p.LA[s:s + m], p.RX, out=sxx[:m])
-            np.matmul(p.LA[s:s + m], p.RZ, out=sxz[:m])
-            np.matmul(p.LY[s:s + m], p.RY, out=syy[:m])
-            nb.window_combine(sxx[:m], sxz[:m], syy[:m], p.wk, uniform, p.mxa[s:e],
-                              p.mza[s:e], p.ca[s:e], p.mxb, p.mzb, p.cb, p.inv_w,
-                              out[s:e], _GROUP)
-
-    if n_workers == 1:
-        work(0)
-    else:
-        with ThreadPoolExecutor(n_workers) as ex:
-            list(ex.map(work, range(n_workers)))  # list(): re-raise a worker's error
+    K, J = p.K, p.LY.shape[1]
+    MB = NB + K - 1
+    q = rt.queue()
+    cross = rt.kernel("framedist.cl", "framedist_cross")
+    window = rt.kernel("framedist.cl", "framedist_window")
+    # frame-major features: A rows [wj x, wj z, wj y], B rows [x, z, y] (B's from RX, RY)
+    la = np.ascontiguousarray(np.concatenate([p.LA, p.LY], axis=1))
+    rb = np.ascontiguousarray(np.concatenate([p.RX, p.RY], axis=0).T)
+    d_rb = rt.to_device(rb)
+    d_b = [rt.to_device(v) for v in (p.mxb, p.mzb, p.cb)]
+    d_wk = rt.to_device(p.wk)
+    i32, f64 = np.int32, np.float64
+    L0, L1 = 16, 4
+    for s in range(0, NA, _OCL_STRIP):
+        e = min(NA, s + _OCL_STRIP)
+        m = e - s + K - 1
+        d_la = rt.to_device(la[s:s + m])
+        d_s = [rt.out_buffer(m * MB * 8) for _ in range(3)]
+        d_a = [rt.to_device(v[s:e]) for v in (p.mxa, p.mza, p.ca)]
+        d_out = rt.out_buffer((e - s) * NB * 4)
+        g = (-(-MB // L0) * L0, -(-m // L1) * L1)
+        cross(q, g, (L0, L1), i32(m), i32(MB), i32(J), d_la, d_rb, *d_s)
+        g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
+        window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a, *d_b,
+               f64(p.inv_w), d_out)
+        cl.enqueue_copy(q, out[s:e], d_out)
+    q.finish()
     return out
+
+
+_OCL: dict = {}     # device -> Runtime (context + program cache)
+_OCL_STRIP = 1024   # output rows per launch pair: bounds the float64 cross-sum buffers
 
 
 #: Back end name -> function of a prepared block; every one is checked
 #: against ``"numpy"`` (the specification) in ``tests/test_distance.py``.
-BACKENDS = {"numpy": _numpy_backend, "numba": _numba_backend}
+BACKENDS = {"numpy": _numpy_backend, "numba": _numba_backend, "opencl": _opencl_backend}
 
 
 def available_backends() -> list:
@@ -409,9 +405,11 @@ def frame_distance(A, B, wj=None, wk=None, K=None, backend: str = "numpy",
         Window weights (default ones; see :func:`taper_weights`).
     K : int
         Window length in frames (:func:`window_frames`); defaults to ``len(wk)``.
-    backend : {"numpy", "numba"}
-        ``"numpy"`` is the reference; ``"numba"`` is the fast one (and gives
-        values that do not depend on ``rows``/``cols``).
+    backend : {"numpy", "numba", "opencl"}
+        ``"numpy"`` is the reference (clear, slow); ``"numba"`` the fast CPU
+        one; ``"opencl"`` runs ``kernels/framedist.cl`` on the first GPU (else
+        CPU, e.g. PoCL) and raises :class:`dodge.errors.BackendUnavailable`
+        where there is no usable device.
     rows, cols : None, slice, range or (start, stop)
         Contiguous ranges of window starts (of A, of B) to compute, so that
         callers can bound memory; default all ``NA = FA-K+1`` / ``NB = FB-K+1``.
@@ -429,9 +427,6 @@ def frame_distance(A, B, wj=None, wk=None, K=None, backend: str = "numpy",
     dodge.graph.transitions.find_transitions : blocked local minima.
     """
     if backend not in BACKENDS:
-        if backend == "opencl":
-            raise BackendUnavailable("frame_distance: the 'opencl' back end is not built in "
-                                     f"this version; use one of {available_backends()}")
         raise ValueError(f"frame_distance: unknown backend {backend!r}; "
                          f"known: {available_backends()}")
     A, B, wj, wk, K = _check_inputs(A, B, wj, wk, K)

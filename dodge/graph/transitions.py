@@ -43,10 +43,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .distance import (BACKENDS, _check_positions, frame_distance, kovar_align,
-                       taper_weights, window_frames)
+from .distance import (
+    BACKENDS,
+    _check_positions,
+    frame_distance,
+    kovar_align,
+    taper_weights,
+    window_frames,
+)
 
-__all__ = ["TransitionConfig", "Transitions", "find_transitions", "allowed_windows"]
+__all__ = ["TransitionConfig", "Transitions", "allowed_windows", "find_transitions"]
 
 WINDOW_WEIGHTS = ("uniform", "taper")
 
@@ -163,8 +169,16 @@ class Transitions:
     K: int
     stats: dict
 
+    _FIELDS = ("clip_a", "i", "clip_b", "j", "dist", "theta", "x0", "z0", "K", "stats")
+
     def __len__(self) -> int:
         return int(self.i.shape[0])
+
+    def __getitem__(self, name: str):
+        """Record-style access, ``tr["clip_a"]`` = ``tr.clip_a`` (the fields above)."""
+        if name not in self._FIELDS:
+            raise KeyError(f"Transitions has no field {name!r}; fields are {self._FIELDS}")
+        return getattr(self, name)
 
     def as_tuples(self) -> list:
         """``[(clip_a, i, clip_b, j), ...]`` as Python ints (handy in tests)."""
@@ -229,8 +243,8 @@ def find_transitions(positions_list, fps: float, config: TransitionConfig | None
                                  f"has {p.shape[0]} frames")
     ok = [allowed_windows(None if cfg.exclude is None else cfg.exclude[c], p.shape[0], K)
           for c, p in enumerate(clips)]
-    st = dict(pairs_evaluated=0, pairs_core=0, blocks=0, candidates=0, kept=0,
-              seconds_distance=0.0, seconds_minima=0.0, seconds_align=0.0)
+    st = {"pairs_evaluated": 0, "pairs_core": 0, "blocks": 0, "candidates": 0, "kept": 0,
+              "seconds_distance": 0.0, "seconds_minima": 0.0, "seconds_align": 0.0}
     found = []
     for a, A in enumerate(clips):
         for b, B in enumerate(clips):
