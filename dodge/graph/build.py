@@ -69,14 +69,26 @@ def _inside_action(actions_c, f):
     return any(a["first"] - 0 < f <= a["last"] for a in actions_c)
 
 
-def _node_frames(F, starts, lands, actions_c, max_len, forb):
+def _node_frames(F, starts, lands, actions_c, max_len, forb, lead_in=2):
     """Sorted node frames of one clip (transition ends, action splits, max length)."""
     nodes = {0, F - 1} | set(int(s) for s in starts) | set(int(x) for x in lands)
-    # keep at most one dodge per edge: split between consecutive actions
-    acts = sorted(actions_c, key=lambda a: a["first"])
-    for a, b in zip(acts, acts[1:]):
-        if not any(a["last"] <= n <= b["first"] for n in nodes):
-            nodes.add((a["last"] + b["first"]) // 2)
+    # keep at most one dodge per edge: split between consecutive dodges at a
+    # frame outside every action (nearest to the middle of the gap)
+    dodges = sorted((a for a in actions_c if a["kind"] == "dodge"), key=lambda a: a["first"])
+    for a, b in zip(dodges, dodges[1:]):
+        if b["first"] <= a["last"] or any(a["last"] <= n <= b["first"] for n in nodes):
+            continue
+        gap = np.arange(a["last"], b["first"] + 1)
+        free = [f for f in gap if not _inside_action(actions_c, f)]
+        if free:
+            mid = (a["last"] + b["first"]) / 2
+            nodes.add(int(min(free, key=lambda f: abs(f - mid))))
+    # a node just before each dodge start, so the run-up is an edge of its own
+    # (retimable) and the dodge edge starts with the dodge
+    for a in dodges:
+        f = a["first"] - lead_in
+        if f > 0 and not _inside_action(actions_c, f):
+            nodes.add(int(f))
     if max_len > 0:
         ordered = sorted(nodes)
         for a, b in zip(ordered, ordered[1:]):
@@ -85,7 +97,7 @@ def _node_frames(F, starts, lands, actions_c, max_len, forb):
             n_parts = int(np.ceil((b - a) / max_len))
             for k in range(1, n_parts):
                 f = a + round(k * (b - a) / n_parts)
-                if not _inside_action(actions_c, f) and not forb[f]:
+                if not _inside_action(actions_c, f):
                     nodes.add(int(f))
     return np.array(sorted(n for n in nodes if 0 <= n < F), np.int32)
 
@@ -243,8 +255,7 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
             edge_dodge_t[e] = (a["start"] - t0, a["end"] - t0)
         else:
             if edge_attack[e] >= 0:
-                a["reason"] = "another attack shares its edge"
-                continue
+                continue  # a combination: the edge keeps its first attack's times
             edge_attack[e] = ai
             edge_attack_t[e] = (a["start"] - t0, a["end"] - t0)
     arrays.update(edge_dodge=edge_dodge, edge_attack=edge_attack,
@@ -271,7 +282,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
                 a["kept"] = True
                 a["edge"] = int(remap[a["edge"]])
                 key = "edge_dodge" if a["kind"] == "dodge" else "edge_attack"
-                arrays[key][a["edge"]] = actions.index(a)
+                if arrays[key][a["edge"]] < 0:
+                    arrays[key][a["edge"]] = actions.index(a)
             else:
                 a["reason"] = (f"its edge is outside the kept strongly connected component "
                                f"(prune={cfg.prune!r}: no path back from it)")

@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import transform2d as T2
 from ..attack import Attack, validate_attack_array
+from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from . import timing as TM
 from .config import SearchConfig
 from .grid import grid_candidates, grid_path_table
@@ -169,8 +170,11 @@ class Engine:
         is_dodge = table.dodge_edge >= 0
         off = np.where(is_dodge, self._dodge_t[np.maximum(table.dodge_edge, 0), col], np.nan)
         target = np.full(table.n_paths, q["t_align"])
-        p, code = TM.solve_p(q["lead"], table.t_pre, table.s_up, table.s_down, off, target,
-                             cfg.p_min, cfg.p_max, 0.5 / self.fps)
+        fl0 = int(a["edge_flags"][q["edge"]])
+        lead_up = q["lead"] if fl0 & SPEEDUP_OK else 0.0
+        lead_down = q["lead"] if fl0 & SLOWDOWN_OK else 0.0
+        p, code = TM.solve_p(q["lead"], lead_up, lead_down, table.t_pre, table.s_up,
+                             table.s_down, off, target, cfg.p_min, cfg.p_max, 0.5 / self.fps)
         keep = code == 0
         counts["after_timing"] = int(keep.sum())
         if not keep.any():
@@ -247,7 +251,10 @@ class Engine:
             scal[-1] = False
         res = DodgeResult(True, kind="dodge" if table.dodge_edge[best] >= 0 else "evade",
                           path=path, dodge_edge=int(table.dodge_edge[best]), p=pk,
-                          scaled_edges=path[scal], Va=float(Va[best]), Vd=float(Vd[k]),
+                          scaled_edges=np.concatenate([
+                              [q["edge"]] if TM.scalable_mask(np.array([fl0]), pk)[0] else [],
+                              path[scal]]).astype(np.int32),
+                          Va=float(Va[best]), Vd=float(Vd[k]),
                           Vt=float(Vt[k]), V=float(V[k]), min_distance=float(md[k]),
                           t_min=float(tmin[k]))
         if res.dodge_edge >= 0:

@@ -23,10 +23,13 @@ OK, NO_SCALABLE_EDGE, P_OUT_OF_RANGE, TOO_LATE = 0, 1, 2, 3
 
 
 @nb.njit(cache=True)
-def solve_p(lead, t_pre, s_up, s_down, dodge_off, target, p_min, p_max, tol):
+def solve_p(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_min, p_max,
+            tol):
     """Speed ratio of each candidate: ``(p (n,), code (n,) int8)``.
 
-    ``lead`` (s) until the next node, ``t_pre``/``s_up``/``s_down`` per path,
+    ``lead`` (s) until the next node, of which ``lead_up``/``lead_down`` may
+    be sped up / slowed down (the rest of the current edge, by its flags),
+    ``t_pre``/``s_up``/``s_down`` per path,
     ``dodge_off`` (s): the alignment point's offset inside the dodge edge,
     ``target`` (s, query time) per path.  ``tol`` (s): natural timing within
     it needs no retiming (p = 1).  Plain paths (dodge_off NaN) get p = 1.
@@ -41,7 +44,7 @@ def solve_p(lead, t_pre, s_up, s_down, dodge_off, target, p_min, p_max, tol):
         if abs(t_nat - target[k]) <= tol:
             continue
         late = t_nat > target[k]
-        S = s_up[k] if late else s_down[k]
+        S = (s_up[k] + lead_up) if late else (s_down[k] + lead_down)
         if S <= 0.0:
             code[k] = NO_SCALABLE_EDGE
             continue
@@ -70,6 +73,7 @@ def _place(c, s, tx, tz, e0, e1, e2):
 @nb.njit(cache=True)
 def build_timelines(path_offsets, path_edges, p, edge_dur, edge_flags, edge_end, fps,
                     cur_edge, cur_f0, lead, cur_place, dodge_t, dodge_of_path):
+    # the rest of the current edge is retimed like the prefix edges (by its flags)
     """Segments of every candidate's retimed timeline.
 
     Returns ``seg_offsets (n+1,) int32``, ``seg_edge``, ``seg_t0`` (s),
@@ -100,12 +104,16 @@ def build_timelines(path_offsets, path_edges, p, edge_dur, edge_flags, edge_end,
         seg_edge[s0] = cur_edge
         seg_t0[s0] = 0.0
         seg_f0[s0] = cur_f0
-        seg_rate[s0] = fps
+        pk = p[k]
+        fl0 = edge_flags[cur_edge]
+        r0 = fps
+        if (pk > 1.0 and (fl0 & SPEEDUP_OK)) or (pk < 1.0 and (fl0 & SLOWDOWN_OK)):
+            r0 = fps * pk
+        seg_rate[s0] = r0
         for q in range(4):
             seg_place[s0, q] = cur_place[q]
-        t = lead
+        t = lead * fps / r0
         c, s, tx, tz = 1.0, 0.0, 0.0, 0.0
-        pk = p[k]
         for i in range(path_offsets[k], path_offsets[k + 1]):
             e = path_edges[i]
             j = s0 + 1 + (i - path_offsets[k])
