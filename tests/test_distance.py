@@ -232,6 +232,22 @@ def test_local_minimum_reference_on_a_tiny_matrix():
     assert local_minima_slow(D, 0).all()
 
 
+@pytest.mark.parametrize("n", [0, 1, 3])
+def test_both_local_minimum_kernels_equal_the_scan(n):
+    from dodge.graph import _distance_numba as nb
+    rng = np.random.default_rng(n)
+    D = rng.integers(0, 6, (23, 17)).astype(np.float32)  # many ties
+    want = local_minima_slow(D, n)
+    ii, jj = (v.ravel().astype(np.int64) for v in np.indices(D.shape))
+    direct, filtered = np.empty(ii.size, bool), np.empty(ii.size, bool)
+    nb.local_minima_direct(D, n, ii, jj, direct)
+    rowmin = np.full_like(D, np.nan)
+    nb.row_min_filter(D, n, np.arange(23, dtype=np.int64), rowmin)
+    nb.local_minima_at(D, rowmin, n, ii, jj, filtered)
+    assert direct.reshape(D.shape).tolist() == want.tolist()
+    assert filtered.reshape(D.shape).tolist() == want.tolist()
+
+
 _SLOW: dict = {}
 
 

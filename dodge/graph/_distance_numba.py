@@ -96,12 +96,14 @@ def window_combine(sxx, sxz, syy, wk, uniform, mxa, mza, ca, mxb, mzb, cb, inv_w
 
 
 @njit(parallel=True, cache=True)
-def row_min_filter(D, n, out):  # pragma: no cover - compiled
-    """``out[i, j] = min(D[i, j-n : j+n+1])`` (clipped to the row), float32."""
-    R, C = D.shape
-    for i in prange(R):
-        row = D[i]
-        m = out[i]
+def row_min_filter(D, n, rows, out):  # pragma: no cover - compiled
+    """``out[r, j] = min(D[r, j-n : j+n+1])`` (clipped to the row) for each row ``r``
+    in ``rows`` (int64); other rows of ``out`` are left as they are.  float32."""
+    C = D.shape[1]
+    for t in prange(rows.shape[0]):
+        r = rows[t]
+        row = D[r]
+        m = out[r]
         for j in range(C):
             m[j] = row[j]
         for d in range(1, n + 1):
@@ -115,7 +117,8 @@ def row_min_filter(D, n, out):  # pragma: no cover - compiled
 def local_minima_at(D, rowmin, n, ii, jj, out):  # pragma: no cover - compiled
     """For each candidate ``(ii[c], jj[c])`` of ``D (R, C)``: is ``D`` there <= every
     value within ``±n`` rows and columns (clipped to ``D``)?  ``rowmin`` is
-    :func:`row_min_filter` of ``D``; writes ``out (P,)`` bool."""
+    :func:`row_min_filter` of ``D`` (at least on the rows within ``±n`` of the
+    candidates); writes ``out (P,)`` bool."""
     R = D.shape[0]
     for c in prange(ii.shape[0]):
         i = ii[c]
@@ -127,6 +130,55 @@ def local_minima_at(D, rowmin, n, ii, jj, out):  # pragma: no cover - compiled
                 ok = False
                 break
         out[c] = ok
+
+
+@njit(parallel=True, cache=True)
+def local_minima_direct(D, n, ii, jj, out):  # pragma: no cover - compiled
+    """Same answer as :func:`local_minima_at`, by scanning each candidate's whole
+    ``(2n+1)^2`` neighbourhood (stops at the first smaller value): cheaper when
+    candidates are few."""
+    R, C = D.shape
+    for c in prange(ii.shape[0]):
+        i = ii[c]
+        j = jj[c]
+        v = D[i, j]
+        ok = True
+        for r in range(max(0, i - n), min(R, i + n + 1)):
+            for q in range(max(0, j - n), min(C, j + n + 1)):
+                if D[r, q] < v:
+                    ok = False
+                    break
+            if not ok:
+                break
+        out[c] = ok
+
+
+@njit(cache=True)
+def select_candidates(D, ro, co, nr, nc, thr, oka, okb, same, diag, K):  # pragma: no cover
+    """Entries of the core ``D[ro:ro+nr, co:co+nc]`` that may be transitions:
+    ``< thr``, ``oka[u]`` and ``okb[v]`` allowed, and (``same`` clip) ``|u - v +
+    diag| >= K``.  Returns their ``(rows, cols)`` in ``D``'s coordinates, int64."""
+    cnt = 0
+    for u in range(nr):
+        if not oka[u]:
+            continue
+        row = D[ro + u]
+        for v in range(nc):
+            if row[co + v] < thr and okb[v] and not (same and abs(u - v + diag) < K):
+                cnt += 1
+    ii = np.empty(cnt, np.int64)
+    jj = np.empty(cnt, np.int64)
+    c = 0
+    for u in range(nr):
+        if not oka[u]:
+            continue
+        row = D[ro + u]
+        for v in range(nc):
+            if row[co + v] < thr and okb[v] and not (same and abs(u - v + diag) < K):
+                ii[c] = ro + u
+                jj[c] = co + v
+                c += 1
+    return ii, jj
 
 
 _STRIP = 128  # output rows per numba call: bounds the float64 cross-sum buffers

@@ -353,25 +353,29 @@ def _opencl_backend(p: _Prepared) -> np.ndarray:
     # frame-major features: A rows [wj x, wj z, wj y], B rows [x, z, y] (B's from RX, RY)
     la = np.ascontiguousarray(np.concatenate([p.LA, p.LY], axis=1))
     rb = np.ascontiguousarray(np.concatenate([p.RX, p.RY], axis=0).T)
-    d_rb = rt.to_device(rb)
-    d_b = [rt.to_device(v) for v in (p.mxb, p.mzb, p.cb)]
-    d_wk = rt.to_device(p.wk)
+    mf = cl.mem_flags
+
+    def ro(a):  # a read-only copy on the device (own buffers: no host memory is shared)
+        return cl.Buffer(rt.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
+
+    d_rb, d_wk = ro(rb), ro(p.wk)
+    d_b = [ro(v) for v in (p.mxb, p.mzb, p.cb)]
+    rows = min(NA, _OCL_STRIP)
+    d_s = [cl.Buffer(rt.ctx, mf.READ_WRITE, (rows + K - 1) * MB * 8) for _ in range(3)]
+    d_out = cl.Buffer(rt.ctx, mf.WRITE_ONLY, rows * NB * 4)
     i32, f64 = np.int32, np.float64
     L0, L1 = 16, 4
     for s in range(0, NA, _OCL_STRIP):
         e = min(NA, s + _OCL_STRIP)
         m = e - s + K - 1
-        d_la = rt.to_device(la[s:s + m])
-        d_s = [rt.out_buffer(m * MB * 8) for _ in range(3)]
-        d_a = [rt.to_device(v[s:e]) for v in (p.mxa, p.mza, p.ca)]
-        d_out = rt.out_buffer((e - s) * NB * 4)
+        d_la = ro(la[s:s + m])
+        d_a = [ro(v[s:e]) for v in (p.mxa, p.mza, p.ca)]
         g = (-(-MB // L0) * L0, -(-m // L1) * L1)
         cross(q, g, (L0, L1), i32(m), i32(MB), i32(J), d_la, d_rb, *d_s)
         g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
         window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a, *d_b,
                f64(p.inv_w), d_out)
-        cl.enqueue_copy(q, out[s:e], d_out)
-    q.finish()
+        cl.enqueue_copy(q, out[s:e], d_out, is_blocking=True)
     return out
 
 

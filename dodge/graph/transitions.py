@@ -278,22 +278,23 @@ def _block(A, B, same, r0, r1, c0, c1, NA, NB, n, K, wj, wk, cfg, oka, okb, st):
     st["pairs_core"] += (r1 - r0) * (c1 - c0)
     st["blocks"] += 1
     t = time.perf_counter()
-    core = D[r0 - er0:r1 - er0, c0 - ec0:c1 - ec0]
-    cand = (core < cfg.threshold) & oka[r0:r1, None] & okb[None, c0:c1]
-    if same:
-        ii = np.arange(r0, r1)[:, None]
-        jj = np.arange(c0, c1)[None, :]
-        cand &= np.abs(ii - jj) >= K
-    ci, cj = np.nonzero(cand)
+    ci, cj = nb.select_candidates(D, r0 - er0, c0 - ec0, r1 - r0, c1 - c0,
+                                  np.float32(cfg.threshold), oka[r0:r1], okb[c0:c1], same,
+                                  r0 - c0, K)
     st["candidates"] += ci.size
     hit = None
     if ci.size:
-        ci = (ci + (r0 - er0)).astype(np.int64)
-        cj = (cj + (c0 - ec0)).astype(np.int64)
-        rowmin = np.empty_like(D)
-        nb.row_min_filter(D, n, rowmin)
         is_min = np.empty(ci.size, np.bool_)
-        nb.local_minima_at(D, rowmin, n, ci, cj, is_min)
+        R = D.shape[0]  # rows within ±n of a candidate row:
+        near = (np.bincount(np.maximum(ci - n, 0), minlength=R + 1)
+                - np.bincount(np.minimum(ci + n + 1, R), minlength=R + 1))
+        rows = np.flatnonzero(np.cumsum(near[:-1]) > 0)
+        if ci.size * (2 * n + 1) ** 2 <= rows.size * D.shape[1] * (2 * n + 1):
+            nb.local_minima_direct(D, n, ci, cj, is_min)  # few candidates
+        else:
+            rowmin = np.empty_like(D)
+            nb.row_min_filter(D, n, rows, rowmin)
+            nb.local_minima_at(D, rowmin, n, ci, cj, is_min)
         ci, cj = ci[is_min], cj[is_min]
         hit = (ci + er0, cj + ec0, D[ci, cj])
     st["seconds_minima"] += time.perf_counter() - t
