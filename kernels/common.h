@@ -2,23 +2,31 @@
  *
  * Why this file exists: rasterise (raster.cl) and pair_overlap (overlap.cl)
  * must set exactly the bits of the NumPy reference, so the sphere placement,
- * the conservative candidate range and the per-pixel test are written once,
- * here.  All geometry is float32 and evaluated in the reference's order;
- * FP_CONTRACT is OFF so that no a*b+c is fused into an fma.
+ * the per-pixel test and the way runs of set pixels are found are written
+ * once, here.  All geometry is float32 and evaluated in the reference's
+ * order; FP_CONTRACT is OFF so that no a*b+c is fused into an fma (the tests
+ * include spheres whose border pixel would flip if it were).
  *
  * Mask layout (see dodge/engine/masks.py): per slab res*res bits, bit
- * b = iz*res + ix in uint word b/32, bit b%32 (LSB first).  Work split: a
- * work-group owns one (set or pair, slab) and rasterises it into a local
- * slab image; row group g (GRP_ROWS rows = GRP_WORDS whole words; GRP_ROWS is
- * 2 when res is not a multiple of 32) is owned by work-item g % wg, so bits
- * are OR-ed without atomics.
+ * b = iz*res + ix in uint word b/32, bit b%32 (LSB first).
+ *
+ * Work split: a work-group owns one set or pair and walks the slabs; a slab
+ * is rasterised into a local image whose row group gr (grp_rows rows =
+ * grp_words whole words; grp_rows is 2 when res is not a multiple of 32)
+ * belongs to work-item gr % wg, so bits are OR-ed without atomics.  Only the
+ * row groups the slab's spheres can reach are cleared and read.
+ *
+ * Exact runs: along a row the test (dx*dx + dz*dz) + d*d <= r*r is monotone
+ * in |xc[ix] - cx| (each rounding is monotone), so the set pixels are one run
+ * around the anchor column nearest cx.  Its ends come from a sqrt estimate
+ * corrected with the exact test; the bits equal testing every pixel.
  */
 #ifndef DODGE_COMMON_H
 #define DODGE_COMMON_H
 
 #pragma OPENCL FP_CONTRACT OFF
 
-/* Geometry shared by all kernels, passed by value. */
+/* Geometry shared by all kernels, passed by value (GEOM_DTYPE in opencl_be.py). */
 typedef struct {
     int res;         /* pixels per side */
     int n_slabs;     /* slabs */
@@ -30,11 +38,13 @@ typedef struct {
     int pad;
 } geom_t;
 
+#define NO_ROW 0x7fffffff
+
 /* Conservative inclusive candidate range along one axis
  * (dodge.engine.masks.candidate_range); lo > hi when outside the window. */
 static inline int2 cand_range(float c, float r, geom_t g)
 {
-    float marg = 2.0f + 1e-5f * ((fabs(c) + r) * g.inv_pixel + (float)g.res);
+    float marg = 0.5f + 1e-5f * ((fabs(c) + r) * g.inv_pixel + (float)g.res);
     float lo = floor((c - r) * g.inv_pixel + g.offset - marg);
     float hi = ceil((c + r) * g.inv_pixel + g.offset + marg);
     lo = fmax(lo, 0.0f);
@@ -42,73 +52,145 @@ static inline int2 cand_range(float c, float r, geom_t g)
     return (int2)((int)lo, (int)hi);
 }
 
-/* Place a sphere (set frame -> mask frame) and prepare it for slab [ylo, yhi]:
- * *sph = (cx, cz, d*d, r*r); *box = (xlo, xhi, zlo, zhi), empty when the
- * sphere cannot touch the slab or the window. */
-static inline void stage_sphere(float x, float y, float z, float r, float4 pl,
-                                float ylo, float yhi, geom_t g,
+/* Column whose centre is nearest cx (an argmin of |xc[ix] - cx|). */
+static inline int anchor_col(__global const float *xc, float cx, geom_t g)
+{
+    float v = clamp(floor(cx * g.inv_pixel + g.offset + 0.5f), 0.0f, (float)(g.res - 1));
+    int e = (int)v, best = e;
+    float bd = fabs(xc[e] - cx);
+    if (e > 0 && fabs(xc[e - 1] - cx) < bd) {
+        best = e - 1;
+        bd = fabs(xc[e - 1] - cx);
+    }
+    if (e < g.res - 1 && fabs(xc[e + 1] - cx) < bd)
+        best = e + 1;
+    return best;
+}
+
+/* Place a sphere (set frame -> mask frame): *sph = (cx, cy, cz, r*r),
+ * *box = (anchor column, zlo, zhi, valid). */
+static inline void stage_sphere(float x, float y, float z, float r, int valid, float4 pl,
+                                __global const float *xc, geom_t g,
                                 __local float4 *sph, __local int4 *box)
 {
     float cx = (pl.x * x + pl.y * z) + pl.z;
     float cz = ((-pl.y) * x + pl.x * z) + pl.w;
-    float rr = r * r;
-    float d = (y < ylo) ? (ylo - y) : ((y > yhi) ? (y - yhi) : 0.0f);
-    float dd = d * d;
     int2 xr = cand_range(cx, r, g);
     int2 zr = cand_range(cz, r, g);
-    if (dd > rr || xr.x > xr.y || zr.x > zr.y) {
-        xr = (int2)(1, 0);
-        zr = (int2)(1, 0);
-    }
-    *sph = (float4)(cx, cz, dd, rr);
-    *box = (int4)(xr.x, xr.y, zr.x, zr.y);
+    valid = valid && xr.x <= xr.y && zr.x <= zr.y;
+    *sph = (float4)(cx, y, cz, r * r);
+    *box = (int4)(valid ? anchor_col(xc, cx, g) : 0, zr.x, zr.y, valid);
 }
 
-/* OR n staged spheres into the local slab image, own row groups only. */
+/* d*d for height cy and slab [ylo, yhi]. */
+static inline float slab_dd(float cy, float ylo, float yhi)
+{
+    float d = (cy < ylo) ? (ylo - cy) : ((cy > yhi) ? (cy - yhi) : 0.0f);
+    return d * d;
+}
+
+/* Row range [lo, hi] reachable in slab [ylo, yhi] by n staged spheres (lo > hi: none). */
+static inline int2 staged_rows(__local const float4 *sph, __local const int4 *box, int n,
+                               float ylo, float yhi)
+{
+    int lo = NO_ROW, hi = -1;
+    for (int j = 0; j < n; ++j) {
+        int4 bx = box[j];
+        float4 sp = sph[j];
+        if (bx.w && slab_dd(sp.y, ylo, yhi) <= sp.w) {
+            lo = min(lo, bx.y);
+            hi = max(hi, bx.z);
+        }
+    }
+    return (int2)(lo, hi);
+}
+
+static inline int hit_px(__global const float *xc, int ix, float cx, float dz2, float dd,
+                         float rr)
+{
+    float dx = xc[ix] - cx;
+    return (dx * dx + dz2) + dd <= rr;
+}
+
+static inline void fill_bits(__local uint *mask, int b0, int b1)
+{
+    int w0 = b0 >> 5, w1 = b1 >> 5;
+    uint lo = 0xffffffffu << (b0 & 31), hi = 0xffffffffu >> (31 - (b1 & 31));
+    if (w0 == w1) {
+        mask[w0] |= lo & hi;
+    } else {
+        mask[w0] |= lo;
+        for (int w = w0 + 1; w < w1; ++w)
+            mask[w] = 0xffffffffu;
+        mask[w1] |= hi;
+    }
+}
+
+/* OR n staged spheres into slab [ylo, yhi] of the local image, own row groups only. */
 static inline void raster_staged(__local uint *mask, __local const float4 *sph,
                                  __local const int4 *box, int n,
                                  __global const float *xc, __global const float *zc,
-                                 geom_t g, int lid, int wg)
+                                 float ylo, float yhi, geom_t g, int lid, int wg)
 {
     for (int j = 0; j < n; ++j) {
         int4 bx = box[j];
-        if (bx.x > bx.y)
-            continue;
         float4 sp = sph[j];
-        int g_lo = bx.z / g.grp_rows, g_hi = bx.w / g.grp_rows;
+        float dd = slab_dd(sp.y, ylo, yhi);
+        if (!bx.w || dd > sp.w)
+            continue;
+        const int m = bx.x;
+        const float dm = xc[m] - sp.x, dm2 = dm * dm;
+        int g_lo = bx.y / g.grp_rows, g_hi = bx.z / g.grp_rows;
         int first = g_lo + (((lid - g_lo) % wg) + wg) % wg;
         for (int gr = first; gr <= g_hi; gr += wg) {
-            int iz0 = max(gr * g.grp_rows, bx.z);
-            int iz1 = min(gr * g.grp_rows + g.grp_rows - 1, bx.w);
+            int iz0 = max(gr * g.grp_rows, bx.y);
+            int iz1 = min(gr * g.grp_rows + g.grp_rows - 1, bx.z);
             for (int iz = iz0; iz <= iz1; ++iz) {
-                float dz = zc[iz] - sp.y;
+                float dz = zc[iz] - sp.z;
                 float dz2 = dz * dz;
-                int b = iz * g.res + bx.x;
-                int w = b >> 5;
-                uint acc = 0u;
-                for (int ix = bx.x; ix <= bx.y; ++ix, ++b) {
-                    if ((b >> 5) != w) {
-                        mask[w] |= acc;
-                        acc = 0u;
-                        w = b >> 5;
-                    }
-                    float dx = xc[ix] - sp.x;
-                    if ((dx * dx + dz2) + sp.z <= sp.w)
-                        acc |= 1u << (b & 31);
+                if (!((dm2 + dz2) + dd <= sp.w))  /* the anchor pixel: the row's best chance */
+                    continue;
+                float hw = sqrt(fmax(sp.w - dd - dz2, 0.0f));
+                int L = (int)clamp(ceil((sp.x - hw) * g.inv_pixel + g.offset), 0.0f, (float)m);
+                if (hit_px(xc, L, sp.x, dz2, dd, sp.w)) {
+                    while (L > 0 && hit_px(xc, L - 1, sp.x, dz2, dd, sp.w))
+                        --L;
+                } else {
+                    while (!hit_px(xc, L, sp.x, dz2, dd, sp.w))
+                        ++L;
                 }
-                mask[w] |= acc;
+                int R = (int)clamp(floor((sp.x + hw) * g.inv_pixel + g.offset), (float)m,
+                                   (float)(g.res - 1));
+                if (hit_px(xc, R, sp.x, dz2, dd, sp.w)) {
+                    while (R < g.res - 1 && hit_px(xc, R + 1, sp.x, dz2, dd, sp.w))
+                        ++R;
+                } else {
+                    while (!hit_px(xc, R, sp.x, dz2, dd, sp.w))
+                        --R;
+                }
+                fill_bits(mask, iz * g.res + L, iz * g.res + R);
             }
         }
     }
 }
 
-/* Clear this work-item's row groups of the local slab image. */
-static inline void clear_own(__local uint *mask, geom_t g, int lid, int wg)
+/* Grow the live row-group range [*r0, *r1] to cover rows [rows.x, rows.y],
+ * clearing this work-item's groups that enter it. */
+static inline void grow_range(__local uint *mask, int2 rows, int *r0, int *r1, geom_t g,
+                              int lid, int wg)
 {
-    int ngrp = g.res / g.grp_rows;
-    for (int gr = lid; gr < ngrp; gr += wg)
+    if (rows.x > rows.y)
+        return;
+    int n0 = min(*r0, rows.x / g.grp_rows), n1 = max(*r1, rows.y / g.grp_rows);
+    int first = n0 + (((lid - n0) % wg) + wg) % wg;
+    for (int gr = first; gr <= n1; gr += wg) {
+        if (gr >= *r0 && gr <= *r1)
+            continue;
         for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w)
             mask[w] = 0u;
+    }
+    *r0 = n0;
+    *r1 = n1;
 }
 
 #endif

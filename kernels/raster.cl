@@ -1,10 +1,11 @@
 /* rasterise: sets of spheres -> slab bitsets (DESIGN.md §4 "Regions and slab
  * masks"; specification: dodge/backends/numpy_ref.py).
  *
- * One work-group per (set, slab); spheres are staged chunk by chunk into
- * local memory (placed, slab-tested, candidate box), then every work-item
- * ORs them into the row groups it owns of a local slab image, which it
- * finally copies to out[set, slab, :].
+ * One work-group per set, walking the slabs.  Spheres are staged chunk by
+ * chunk into local memory (placed, candidate rows, anchor column), OR-ed into
+ * the row groups each work-item owns of a local slab image (common.h), and
+ * each work-item then writes its row groups of out[set, slab, :] (zeros
+ * outside the rows the spheres reach).
  */
 #include "common.h"
 
@@ -21,27 +22,34 @@ __kernel void rasterise(__global const float4 *spheres,   /* (N, 4) x y z r, set
                         __local float4 *st_sph,           /* (chunk,) */
                         __local int4 *st_box)             /* (chunk,) */
 {
-    const int grp = get_group_id(0);
-    const int set = grp / g.n_slabs, slab = grp % g.n_slabs;
+    const int set = get_group_id(0);
     const int lid = get_local_id(0), wg = get_local_size(0);
-    const float ylo = yb[slab], yhi = yb[slab + 1];
     const float4 pl = placements[set];
     const int b0 = set_offsets[set], b1 = set_offsets[set + 1];
-
-    clear_own(mask, g, lid, wg);
-    for (int c0 = b0; c0 < b1; c0 += chunk) {
-        const int n = min(chunk, b1 - c0);
-        barrier(CLK_LOCAL_MEM_FENCE);
-        for (int j = lid; j < n; j += wg) {
-            float4 s = spheres[c0 + j];
-            stage_sphere(s.x, s.y, s.z, s.w, pl, ylo, yhi, g, &st_sph[j], &st_box[j]);
-        }
-        barrier(CLK_LOCAL_MEM_FENCE);
-        raster_staged(mask, st_sph, st_box, n, xc, zc, g, lid, wg);
-    }
-    __global uint *o = out + ((size_t)set * g.n_slabs + slab) * g.words;
+    const int nch = (b1 - b0 + chunk - 1) / chunk;
     const int ngrp = g.res / g.grp_rows;
-    for (int gr = lid; gr < ngrp; gr += wg)
-        for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w)
-            o[w] = mask[w];
+
+    for (int s = 0; s < g.n_slabs; ++s) {
+        const float ylo = yb[s], yhi = yb[s + 1];
+        int r0 = NO_ROW, r1 = -1;
+        for (int c = 0; c < nch; ++c) {
+            const int c0 = b0 + c * chunk, n = min(chunk, b1 - c0);
+            if (s == 0 || nch > 1) {
+                barrier(CLK_LOCAL_MEM_FENCE);
+                for (int j = lid; j < n; j += wg) {
+                    float4 q = spheres[c0 + j];
+                    stage_sphere(q.x, q.y, q.z, q.w, 1, pl, xc, g, &st_sph[j], &st_box[j]);
+                }
+                barrier(CLK_LOCAL_MEM_FENCE);
+            }
+            grow_range(mask, staged_rows(st_sph, st_box, n, ylo, yhi), &r0, &r1, g, lid, wg);
+            raster_staged(mask, st_sph, st_box, n, xc, zc, ylo, yhi, g, lid, wg);
+        }
+        __global uint *o = out + ((size_t)set * g.n_slabs + s) * g.words;
+        for (int gr = lid; gr < ngrp; gr += wg) {
+            const int live = gr >= r0 && gr <= r1;
+            for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w)
+                o[w] = live ? mask[w] : 0u;
+        }
+    }
 }

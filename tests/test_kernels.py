@@ -17,8 +17,17 @@ import numpy as np
 import pytest
 
 from dodge.backends import get_backend
-from dodge.engine.masks import (MaskConfig, compose, identity_placement, invert, pack_bits,
-                                placement, popcount, unpack_bits, apply_placement)
+from dodge.engine.masks import (
+    MaskConfig,
+    apply_placement,
+    compose,
+    identity_placement,
+    invert,
+    pack_bits,
+    placement,
+    popcount,
+    unpack_bits,
+)
 from dodge.errors import BackendUnavailable
 from tests.tolerance import assert_same
 
@@ -28,6 +37,7 @@ BACKENDS = [
     ("numba", {}),
     ("opencl", {"work_group_size": 4, "sphere_chunk": 3}),
     ("opencl", {"work_group_size": 8}),
+    ("opencl", {"work_group_size": 1}),
 ]
 CFGS = {
     "default": MaskConfig(),
@@ -100,7 +110,32 @@ def edge_case_spheres(cfg):
         (0.0, yb[-1] + 0.5, 0.0, 0.3),               # above all slabs
         (0.0, yb[0] - 0.2, 0.0, 0.25),               # below, reaches slab 0
     ]
-    return np.array(rows, dtype=F32)
+    return np.concatenate([np.array(rows, dtype=F32), fma_sensitive_spheres(cfg)])
+
+
+def fma_sensitive_spheres(cfg, n=8, seed=11):
+    """Spheres whose border pixel flips if ``dx*dx + dz*dz`` were fused into an fma.
+
+    Found by search: the per-pixel sum rounded twice (the rule) and once (an
+    fma, emulated exactly in float64) fall on either side of ``r*r``.
+    """
+    t = cfg.tables()
+    rng = np.random.default_rng(seed)
+    y = F32((t.yb[0] + t.yb[1]) / 2)
+    out = []
+    while len(out) < n:
+        m = 4096
+        ix, iz = rng.integers(0, cfg.res, m), rng.integers(0, cfg.res, m)
+        cx = (t.xc[ix] + rng.uniform(-0.1, 0.1, m)).astype(F32)
+        cz = (t.zc[iz] + rng.uniform(-0.1, 0.1, m)).astype(F32)
+        dx, dz = t.xc[ix] - cx, t.zc[iz] - cz
+        plain = dx * dx + dz * dz
+        fused = (dx.astype(np.float64) * dx + dz * dz).astype(F32)
+        r0 = np.sqrt(np.minimum(plain, fused)).astype(F32)
+        for r in (np.nextafter(r0, F32(0)), r0, np.nextafter(r0, F32(1))):
+            flip = (plain <= r * r) != (fused <= r * r)
+            out += [(cx[i], y, cz[i], r[i]) for i in np.nonzero(flip)[0]]
+    return np.array(out[:n], F32)
 
 
 # --------------------------------------------------------------------------- reference
@@ -213,7 +248,8 @@ def overlap_inputs(seed, cfg, P=13, A=5, M=4):
     avoid = ref.rasterise(rand_spheres(rng, 40, cfg, rmax=0.4), rand_offsets(rng, 40, M),
                           rand_placements(rng, M, 0.1), cfg)
     att = rand_spheres(rng, 70, cfg, cols=5)
-    att = np.concatenate([att, np.c_[edge_case_spheres(cfg), np.full(10, 0.5, F32)]]).astype(F32)
+    edge = edge_case_spheres(cfg)
+    att = np.concatenate([att, np.c_[edge, np.full(len(edge), 0.5, F32)]]).astype(F32)
     att_off = rand_offsets(rng, len(att), A)
     att_off[2] = att_off[1]  # attack 1 has no sphere
     pa = rng.integers(0, A, P).astype(np.int32)
@@ -273,7 +309,7 @@ def test_pair_overlap_threads(backend, ref):
     def work(i):
         try:
             results[i] = backend.pair_overlap(*args, cfg)
-        except Exception as exc:  # pragma: no cover - reported below
+        except Exception as exc:  # noqa: BLE001 - any failure is reported below
             errors.append(exc)
 
     threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
@@ -316,7 +352,7 @@ def distance_inputs(seed, P=11, A=4, E=5, B=6):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_pair_min_distance_random(backend, ref, seed):
     args = distance_inputs(seed)
-    att, att_off, es, e_off, s_off, se, st0, sf0, rate, sp, pa = args
+    att, _, es, e_off, s_off, se, st0, sf0, rate, sp, pa = args
     dw, tw, bw, kw = ref.pair_min_distance(*args)
     assert np.isinf(dw[0]) and kw[0] == -1 and bw[0] == -1 and np.isnan(tw[0])
     assert np.isfinite(dw[1:]).all() and (dw[1:] < 0).any() and (dw[1:] > 0).any()
@@ -459,5 +495,20 @@ def test_numba_bodies_without_jit(tmp_path):
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     r = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
-                       text=True, timeout=300)
+                       text=True, timeout=300, check=False)
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-3000:]
+
+
+def test_opencl_build_failure_carries_the_log(tmp_path, monkeypatch):
+    try:
+        be = get_backend("opencl", work_group_size=4)
+    except BackendUnavailable as exc:
+        if os.environ.get("CI"):
+            pytest.fail(f"in CI the OpenCL back end must run: {exc}")
+        pytest.skip(f"no OpenCL device: {exc}")
+    from dodge.backends._opencl_runtime import KernelBuildError
+    (tmp_path / "broken.cl").write_text("__kernel void k(__global int *a) { a[0] = nope; }\n")
+    monkeypatch.setenv("DODGE_KERNEL_DIR", str(tmp_path))
+    with pytest.raises(KernelBuildError, match="broken.cl") as info:
+        be.impl.rt.build("broken.cl")
+    assert "nope" in info.value.log

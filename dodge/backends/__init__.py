@@ -29,11 +29,12 @@ import logging
 import os
 import threading
 
-from ..errors import BackendUnavailable
-from ..engine.masks import MaskConfig
 import numpy as np
 
-__all__ = ["Backend", "BACKENDS", "get_backend", "available_backends", "BackendUnavailable"]
+from ..engine.masks import MaskConfig
+from ..errors import BackendUnavailable
+
+__all__ = ["BACKENDS", "Backend", "BackendUnavailable", "available_backends", "get_backend"]
 
 log = logging.getLogger("dodge.backends")
 
@@ -142,7 +143,7 @@ def _index(fn, name, idx, n, what):
 
 def _check_cfg(cfg):
     if not isinstance(cfg, MaskConfig):
-        raise ValueError(f"cfg must be a dodge.engine.MaskConfig, got {type(cfg).__name__}")
+        raise TypeError(f"cfg must be a dodge.engine.MaskConfig, got {type(cfg).__name__}")
 
 
 def _check_rasterise(spheres, set_offsets, placements):
@@ -383,10 +384,12 @@ def get_backend(name: str = "auto", **options) -> Backend:
         The back end cannot run here (the message says why).
     ValueError
         Unknown name.
+    TypeError
+        ``name`` is not a str.
     """
     global _warned_fallback
     if not isinstance(name, str):
-        raise ValueError(f"get_backend: name must be a str, got {name!r}")
+        raise TypeError(f"get_backend: name must be a str, got {name!r}")
     key_name = name.lower()
     if key_name == "auto":
         ok, why = _opencl_device_exists()

@@ -24,7 +24,7 @@ import threading
 from .._paths import kernel_dir, kernel_source
 from ..errors import BackendUnavailable
 
-__all__ = ["KernelBuildError", "Runtime", "list_devices", "pick_device", "import_cl"]
+__all__ = ["KernelBuildError", "Runtime", "import_cl", "list_devices", "pick_device"]
 
 
 class KernelBuildError(RuntimeError):
@@ -59,7 +59,7 @@ def list_devices() -> list:
     for p in platforms:
         try:
             devices.extend(p.get_devices())
-        except Exception:  # a platform with no devices raises DEVICE_NOT_FOUND
+        except cl.Error:  # a platform with no devices raises DEVICE_NOT_FOUND
             continue
     if not devices:
         raise BackendUnavailable("OpenCL back end unavailable: the OpenCL platforms "
@@ -143,11 +143,15 @@ class Runtime:
             if prg is not None:
                 return prg
             src = kernel_source(name)
+            prg = self.cl.Program(self.ctx, src)
             try:
-                prg = self.cl.Program(self.ctx, src).build(options=list(opts))
-            except self.cl.RuntimeError as exc:
-                log = getattr(exc, "what", None)
-                raise KernelBuildError(name, opts, str(log or exc)) from exc
+                prg.build(options=list(opts), devices=[self.device])
+            except self.cl.Error as exc:
+                try:
+                    log = prg.get_build_info(self.device, self.cl.program_build_info.LOG)
+                except self.cl.Error:
+                    log = ""
+                raise KernelBuildError(name, opts, (log or "").strip() or str(exc)) from exc
             self._programs[key] = prg
             return prg
 
@@ -172,14 +176,38 @@ class Runtime:
 
     # -------------------------------------------------------------- buffers
     def to_device(self, arr):
-        """Read-only buffer holding ``arr`` (C-contiguous; an empty array gets 4 bytes)."""
+        """Read-only buffer holding ``arr`` (C-contiguous; an empty array gets 4 bytes).
+
+        On a CPU device large arrays are used in place (``USE_HOST_PTR``, no
+        copy); the caller keeps ``arr`` alive and unchanged until the launch
+        has finished (every call here blocks until then).
+        """
         import numpy as np
         mf = self.cl.mem_flags
         a = np.ascontiguousarray(arr)
         if a.nbytes == 0:
             return self.cl.Buffer(self.ctx, mf.READ_ONLY, 4)
-        return self.cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+        how = mf.USE_HOST_PTR if self.is_cpu and a.nbytes >= (1 << 16) else mf.COPY_HOST_PTR
+        return self.cl.Buffer(self.ctx, mf.READ_ONLY | how, hostbuf=a)
 
-    def out_buffer(self, nbytes: int):
-        """Write-only buffer of ``nbytes`` (at least 4)."""
-        return self.cl.Buffer(self.ctx, self.cl.mem_flags.WRITE_ONLY, max(int(nbytes), 4))
+    def out_buffer(self, host):
+        """Write-only buffer for the C-contiguous result array ``host``.
+
+        On a CPU device a large result is written in place (``USE_HOST_PTR``);
+        :meth:`read_back` then only maps it, otherwise it copies.
+        """
+        mf = self.cl.mem_flags
+        if self.is_cpu and host.nbytes >= (1 << 16):
+            return self.cl.Buffer(self.ctx, mf.WRITE_ONLY | mf.USE_HOST_PTR, hostbuf=host)
+        return self.cl.Buffer(self.ctx, mf.WRITE_ONLY, max(int(host.nbytes), 4))
+
+    def read_back(self, queue, host, buf):
+        """Make the kernel's result in ``buf`` visible in ``host`` (blocking)."""
+        if buf.flags & self.cl.mem_flags.USE_HOST_PTR:
+            mapped, _ = self.cl.enqueue_map_buffer(queue, buf, self.cl.map_flags.READ, 0,
+                                                   host.shape, host.dtype, is_blocking=True)
+            if mapped.__array_interface__["data"][0] != host.__array_interface__["data"][0]:
+                host[...] = mapped  # the driver kept its own copy after all
+            mapped.base.release(queue)
+        else:
+            self.cl.enqueue_copy(queue, host, buf)

@@ -35,7 +35,7 @@ from ..engine.masks import MaskTables
 __all__ = ["NumbaBackend"]
 
 ZERO = np.float32(0.0)
-TWO = np.float32(2.0)
+HALF = np.float32(0.5)
 MARG = np.float32(1e-5)
 _lock = threading.Lock()
 
@@ -63,15 +63,64 @@ else:
 @njit(cache=True, inline="always")
 def _cand(c, r, inv_pixel, offset, res):
     """Conservative pixel range (float32), as :func:`dodge.engine.masks.candidate_range`."""
-    marg = TWO + MARG * ((abs(c) + r) * inv_pixel + np.float32(res))
+    marg = HALF + MARG * ((abs(c) + r) * inv_pixel + np.float32(res))
     lo = math.floor((c - r) * inv_pixel + offset - marg)
     hi = math.ceil((c + r) * inv_pixel + offset + marg)
     return max(lo, 0), min(hi, res - 1)
 
 
+@njit(cache=True, inline="always")
+def _hit(ix, xc, cx, dz2, dd, rr):
+    dx = xc[ix] - cx
+    return (dx * dx + dz2) + dd <= rr
+
+
+@njit(cache=True, inline="always")
+def _clampi(v, lo, hi):
+    """``v`` (float) clamped to ``[lo, hi]`` before the conversion to int."""
+    return int(min(max(v, np.float32(lo)), np.float32(hi)))
+
+
 @njit(cache=True)
+def _anchor(xc, cx, inv_pixel, offset, res):
+    """Column whose centre is nearest ``cx`` (argmin of ``|xc[ix] - cx|`` in float32)."""
+    e = _clampi(math.floor(cx * inv_pixel + offset + HALF), 0, res - 1)
+    best = e
+    bd = abs(xc[e] - cx)
+    if e > 0 and abs(xc[e - 1] - cx) < bd:
+        best = e - 1
+        bd = abs(xc[e - 1] - cx)
+    if e < res - 1 and abs(xc[e + 1] - cx) < bd:
+        best = e + 1
+    return best
+
+
+@njit(cache=True, inline="always")
+def _fill(mask, s, b0, b1):
+    """Set bits ``b0..b1`` (inclusive) of slab ``s``."""
+    w0 = b0 >> 5
+    w1 = b1 >> 5
+    lo = (0xFFFFFFFF << (b0 & 31)) & 0xFFFFFFFF
+    hi = 0xFFFFFFFF >> (31 - (b1 & 31))
+    if w0 == w1:
+        mask[s, w0] = mask[s, w0] | np.uint32(lo & hi)
+    else:
+        mask[s, w0] = mask[s, w0] | np.uint32(lo)
+        for w in range(w0 + 1, w1):
+            mask[s, w] = np.uint32(0xFFFFFFFF)
+        mask[s, w1] = mask[s, w1] | np.uint32(hi)
+
+
+@njit(cache=True, inline="always")
 def _mark(mask, cx, cy, cz, r, xc, zc, yb, inv_pixel, offset, res, tlo, thi):
-    """OR one float32 sphere (mask frame) into ``mask (n_slabs, W)``; widen touched ranges."""
+    """OR one float32 sphere (mask frame) into ``mask (n_slabs, W)``; widen touched ranges.
+
+    Along a row the exact test is monotone in ``|xc[ix] - cx|`` (every
+    rounding step is monotone), so the set pixels form one run around the
+    anchor column: its ends are found from a sqrt estimate corrected by the
+    exact test, and the run is filled word by word.  The bits are those of
+    testing every pixel.
+    """
     rr = r * r
     xlo, xhi = _cand(cx, r, inv_pixel, offset, res)
     if xlo > xhi:
@@ -79,6 +128,11 @@ def _mark(mask, cx, cy, cz, r, xc, zc, yb, inv_pixel, offset, res, tlo, thi):
     zlo, zhi = _cand(cz, r, inv_pixel, offset, res)
     if zlo > zhi:
         return
+    m = _anchor(xc, cx, inv_pixel, offset, res)
+    dm = xc[m] - cx
+    dm2 = dm * dm
+    fm = np.float32(m)
+    flast = np.float32(res - 1)
     for s in range(mask.shape[0]):
         ylo = yb[s]
         yhi = yb[s + 1]
@@ -94,25 +148,28 @@ def _mark(mask, cx, cy, cz, r, xc, zc, yb, inv_pixel, offset, res, tlo, thi):
         for iz in range(zlo, zhi + 1):
             dz = zc[iz] - cz
             dz2 = dz * dz
-            b = iz * res + xlo
-            w = b >> 5
-            acc = 0
-            for ix in range(xlo, xhi + 1):
-                if (b >> 5) != w:
-                    mask[s, w] = mask[s, w] | np.uint32(acc)
-                    acc = 0
-                    w = b >> 5
-                dx = xc[ix] - cx
-                if (dx * dx + dz2) + dd <= rr:
-                    acc |= 1 << (b & 31)
-                b += 1
-            mask[s, w] = mask[s, w] | np.uint32(acc)
+            if not ((dm2 + dz2) + dd <= rr):  # the anchor pixel: the row's best chance
+                continue
+            hw = np.sqrt(max(rr - dd - dz2, ZERO))
+            L = int(min(max(np.ceil((cx - hw) * inv_pixel + offset), ZERO), fm))
+            if _hit(L, xc, cx, dz2, dd, rr):
+                while L > 0 and _hit(L - 1, xc, cx, dz2, dd, rr):
+                    L -= 1
+            else:
+                while not _hit(L, xc, cx, dz2, dd, rr):
+                    L += 1
+            R = int(min(max(np.floor((cx + hw) * inv_pixel + offset), fm), flast))
+            if _hit(R, xc, cx, dz2, dd, rr):
+                while R < res - 1 and _hit(R + 1, xc, cx, dz2, dd, rr):
+                    R += 1
+            else:
+                while not _hit(R, xc, cx, dz2, dd, rr):
+                    R -= 1
+            _fill(mask, s, iz * res + L, iz * res + R)
         wlo = (zlo * res + xlo) >> 5
         whi = (zhi * res + xhi) >> 5
-        if wlo < tlo[s]:
-            tlo[s] = wlo
-        if whi > thi[s]:
-            thi[s] = whi
+        tlo[s] = min(tlo[s], wlo)
+        thi[s] = max(thi[s], whi)
 
 
 @njit(cache=True, inline="always")
@@ -211,7 +268,7 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
             nf = e_off[e + 1] - row0
             f = np.float64(sf0[j]) + (t - np.float64(st0[j])) * np.float64(srate[j])
             f = min(max(f, 0.0), nf - 1.0)
-            i0 = int(math.floor(f))
+            i0 = math.floor(f)
             w = f - i0
             i1 = min(i0 + 1, nf - 1)
             c = np.float64(sp[j, 0])

@@ -8,9 +8,9 @@ and launches; the kernels are ``kernels/raster.cl``, ``overlap.cl`` and
 Implements DESIGN.md §4 "Regions and slab masks", "Pruning" and the Vd
 distance of "Evaluation".
 
-Launch shapes: ``rasterise`` and ``pair_overlap`` use one work-group per
-(set or pair, slab) -- so the global size is always a whole number of
-work-groups, as PoCL requires -- and ``pair_min_distance`` one per pair.
+Launch shapes: one work-group per set (``rasterise``) or pair
+(``pair_overlap``, ``pair_min_distance``), so the global size is always a
+whole number of work-groups, as PoCL requires (no uneven groups).
 The work-group size and the number of spheres staged in local memory at a
 time are tunables (:class:`OpenCLTuning`); tests use tiny ones so small
 inputs cross work-item and chunk boundaries.
@@ -29,7 +29,7 @@ import numpy as np
 from ..engine.masks import MaskTables
 from . import _opencl_runtime as R
 
-__all__ = ["OpenCLBackend", "OpenCLTuning", "GEOM_DTYPE", "PROGRAMS"]
+__all__ = ["GEOM_DTYPE", "PROGRAMS", "OpenCLBackend", "OpenCLTuning"]
 
 #: Mirrors ``geom_t`` in kernels/common.h.
 GEOM_DTYPE = np.dtype([("res", "<i4"), ("n_slabs", "<i4"), ("words", "<i4"),
@@ -48,8 +48,10 @@ class OpenCLTuning:
     Parameters
     ----------
     work_group_size : int or None
-        Work-items per group for all three kernels; ``None``: 8 on a CPU
-        device, 64 on others.
+        Work-items per group for all three kernels; ``None``: 1 on a CPU
+        device (PoCL runs work-groups on its threads; larger groups only add
+        barrier overhead there: measured 5.3 µs/pair at 1, 9.9 at 8), 64 on
+        others.
     sphere_chunk : int
         Spheres staged in local memory at a time (rasterise, pair_overlap).
     build_options : tuple of str
@@ -97,7 +99,7 @@ class OpenCLBackend:
         self.cl = self.rt.cl
         wg = work_group_size
         if wg is None:
-            wg = 8 if self.rt.is_cpu else 64
+            wg = 1 if self.rt.is_cpu else 64
         self.tuning = OpenCLTuning(int(wg), int(sphere_chunk), tuple(build_options))
         self.wg = self.tuning.work_group_size
         if self.wg > self.rt.device.max_work_group_size:
@@ -120,7 +122,7 @@ class OpenCLBackend:
         knl.set_args(*args)
         self.cl.enqueue_nd_range_kernel(q, knl, (n_groups * self.wg,), (self.wg,))
         for host, buf in outs:
-            self.cl.enqueue_copy(q, host, buf)
+            self.rt.read_back(q, host, buf)
         q.finish()
 
     def _tables(self, tab):
@@ -130,17 +132,17 @@ class OpenCLBackend:
     # ------------------------------------------------------------------ rasterise
     def rasterise(self, spheres, set_offsets, placements, tab: MaskTables) -> np.ndarray:
         S = len(placements)
-        out = np.zeros((S, tab.n_slabs, tab.words), dtype=np.uint32)
         if S == 0 or len(spheres) == 0:
-            return out
+            return np.zeros((S, tab.n_slabs, tab.words), dtype=np.uint32)
+        out = np.empty((S, tab.n_slabs, tab.words), dtype=np.uint32)
         d = self.rt.to_device
         xc, zc, yb, g = self._tables(tab)
-        ob = self.rt.out_buffer(out.nbytes)
+        ob = self.rt.out_buffer(out)
         ch = self.tuning.sphere_chunk
         L = self.cl.LocalMemory
         args = (d(spheres), d(set_offsets), d(placements), xc, zc, yb, g, np.int32(ch), ob,
                 L(4 * tab.words), L(16 * ch), L(16 * ch))
-        self._run(self._kernel("raster.cl", "rasterise"), S * tab.n_slabs, args, [(out, ob)])
+        self._run(self._kernel("raster.cl", "rasterise"), S, args, [(out, ob)])
         return out
 
     # ------------------------------------------------------------------ pair_overlap
@@ -151,13 +153,14 @@ class OpenCLBackend:
             return out
         d = self.rt.to_device
         xc, zc, yb, g = self._tables(tab)
-        obs = [self.rt.out_buffer(out[k].nbytes) for k in ("body", "avoid", "attack")]
+        obs = [self.rt.out_buffer(out[k]) for k in ("body", "avoid", "attack")]
         ch = self.tuning.sphere_chunk
         L = self.cl.LocalMemory
         args = (d(att), d(att_off), d(body), d(avoid), d(pa), d(pm), d(pp), d(pw), xc, zc, yb,
-                g, np.int32(ch), *obs, L(4 * tab.words), L(16 * ch), L(16 * ch))
+                g, np.int32(ch), *obs, L(4 * tab.words), L(16 * ch), L(16 * ch),
+                L(12 * tab.n_slabs))
         outs = [(out[k], b) for k, b in zip(("body", "avoid", "attack"), obs)]
-        self._run(self._kernel("overlap.cl", "pair_overlap"), P * tab.n_slabs, args, outs)
+        self._run(self._kernel("overlap.cl", "pair_overlap"), P, args, outs)
         return out
 
     # ------------------------------------------------------------------ pair_min_distance
@@ -171,7 +174,7 @@ class OpenCLBackend:
         if P == 0 or len(att) == 0 or B == 0:
             return dmin, tmin, bidx, aidx
         d = self.rt.to_device
-        outs = [(h, self.rt.out_buffer(h.nbytes)) for h in (dmin, tmin, bidx, aidx)]
+        outs = [(h, self.rt.out_buffer(h)) for h in (dmin, tmin, bidx, aidx)]
         L = self.cl.LocalMemory
         args = (d(att), d(att_off), d(es), d(e_off), d(s_off), d(se), d(st0), d(sf0), d(srate),
                 d(sp), d(pa), np.int32(B), *(b for _, b in outs),

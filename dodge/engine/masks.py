@@ -54,16 +54,16 @@ import numpy as np
 __all__ = [
     "MaskConfig",
     "MaskTables",
-    "mask_tables",
-    "placement",
-    "compose",
-    "invert",
     "apply_placement",
-    "identity_placement",
-    "pack_bits",
-    "unpack_bits",
-    "popcount",
     "candidate_range",
+    "compose",
+    "identity_placement",
+    "invert",
+    "mask_tables",
+    "pack_bits",
+    "placement",
+    "popcount",
+    "unpack_bits",
 ]
 
 
@@ -98,7 +98,7 @@ class MaskConfig:
         for name in ("n_slabs", "res"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool):
-                raise ValueError(f"MaskConfig.{name} must be an int, got {v!r}")
+                raise TypeError(f"MaskConfig.{name} must be an int, got {v!r}")
             if v <= 0:
                 raise ValueError(f"MaskConfig.{name} must be positive, got {v}")
         for name in ("slab_height", "pixel"):
@@ -133,7 +133,7 @@ class MaskConfig:
         """Half the side of the window, metres: ``res * pixel / 2``."""
         return self.res * self.pixel / 2.0
 
-    def tables(self) -> "MaskTables":
+    def tables(self) -> MaskTables:
         """The float32 tables every back end uses (computed once, cached, read-only)."""
         t = self._tables.get("t")
         if t is None:
@@ -198,9 +198,11 @@ def candidate_range(c, r, inv_pixel, offset, res):
     """Conservative range of pixel indices a sphere may touch along one axis.
 
     The range only limits which pixels the exact test is evaluated on; any
-    superset gives the same bits.  It is widened by 2 pixels plus a relative
-    margin that covers float32 rounding of far-away or huge spheres.  Every
-    back end uses this formula (in float32) so they also do the same work.
+    superset gives the same bits.  It is widened by half a pixel plus a
+    relative margin (1e-5 of the index magnitude) that covers float32
+    rounding of far-away or huge spheres.  The reference tests every pixel
+    of this box; the fast back ends use it for rows and find the run of set
+    pixels of each row directly (see ``numba_be._mark``).
 
     Parameters
     ----------
@@ -218,7 +220,7 @@ def candidate_range(c, r, inv_pixel, offset, res):
     f32 = np.float32
     c = f32(c)
     r = f32(r)
-    marg = f32(2.0) + f32(1e-5) * ((abs(c) + r) * inv_pixel + f32(res))
+    marg = f32(0.5) + f32(1e-5) * ((abs(c) + r) * inv_pixel + f32(res))
     lo = np.floor((c - r) * inv_pixel + offset - marg)
     hi = np.ceil((c + r) * inv_pixel + offset + marg)
     lo = max(lo, f32(0.0))
