@@ -438,28 +438,50 @@ def test_validation_errors(ref):
         MaskConfig(res=8)
 
 
+def opencl_or_skip():
+    """A small-work-group OpenCL back end; skips without a device (fails under CI)."""
+    try:
+        return get_backend("opencl", work_group_size=4)
+    except BackendUnavailable as exc:
+        if os.environ.get("CI"):
+            pytest.fail(f"in CI the OpenCL back end must run: {exc}")
+        pytest.skip(f"no OpenCL device: {exc}")
+
+
 def test_registry():
     with pytest.raises(ValueError, match="unknown back end 'cuda'"):
         get_backend("cuda")
     assert get_backend("numpy") is get_backend("numpy")
     assert get_backend("auto").name in ("opencl", "numba")
-    try:
-        get_backend("opencl")
-    except BackendUnavailable:
-        pytest.skip("no OpenCL device")
+    opencl_or_skip()
     with pytest.raises(BackendUnavailable, match="no OpenCL device matches 'no-such-device'"):
         get_backend("opencl", device="no-such-device")
     with pytest.raises(BackendUnavailable, match="index 99 out of range"):
         get_backend("opencl", device=99)
 
 
+def test_auto_falls_back_to_numba_with_one_warning(monkeypatch, caplog):
+    import dodge.backends as B
+    monkeypatch.setattr(B, "_opencl_device_exists", lambda: (False, "test: no device"))
+    monkeypatch.setattr(B, "_warned_fallback", False)
+    with caplog.at_level("WARNING", logger="dodge.backends"):
+        assert get_backend("auto").name == "numba"
+        assert get_backend("auto", work_group_size=4).name == "numba"
+    assert [r.getMessage() for r in caplog.records].count(
+        "dodge: no OpenCL device (test: no device); using the numba back end") == 1
+
+
+def test_opencl_device_from_environment(monkeypatch):
+    opencl_or_skip()
+    monkeypatch.setenv("DODGE_OPENCL_DEVICE", "no-such-device")
+    with pytest.raises(BackendUnavailable, match="no OpenCL device matches 'no-such-device'"):
+        get_backend("opencl")
+    monkeypatch.setenv("DODGE_OPENCL_DEVICE", "0")
+    assert get_backend("opencl").name == "opencl"
+
+
 def test_opencl_builds_with_werror():
-    try:
-        be = get_backend("opencl", work_group_size=4)
-    except BackendUnavailable as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"in CI the OpenCL back end must run: {exc}")
-        pytest.skip(f"no OpenCL device: {exc}")
+    be = opencl_or_skip()
     progs = be.impl.build_all(("-Werror",))
     assert set(progs) == {"raster.cl", "overlap.cl", "distance.cl"}
 
@@ -500,12 +522,7 @@ def test_numba_bodies_without_jit(tmp_path):
 
 
 def test_opencl_build_failure_carries_the_log(tmp_path, monkeypatch):
-    try:
-        be = get_backend("opencl", work_group_size=4)
-    except BackendUnavailable as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"in CI the OpenCL back end must run: {exc}")
-        pytest.skip(f"no OpenCL device: {exc}")
+    be = opencl_or_skip()
     from dodge.backends._opencl_runtime import KernelBuildError
     (tmp_path / "broken.cl").write_text("__kernel void k(__global int *a) { a[0] = nope; }\n")
     monkeypatch.setenv("DODGE_KERNEL_DIR", str(tmp_path))
