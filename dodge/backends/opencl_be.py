@@ -16,8 +16,9 @@ time are tunables (:class:`OpenCLTuning`); tests use tiny ones so small
 inputs cross work-item and chunk boundaries.
 
 Thread safety: see :mod:`dodge.backends._opencl_runtime` (per-thread queues
-and kernels).  Every call copies its inputs to the device and blocks until
-its results are back.
+and kernels).  Every call blocks until its results are back; inputs are
+copied to the device (on a CPU device large arrays, e.g. the candidate
+masks, are used in place, and large results are written in place).
 """
 from __future__ import annotations
 
