@@ -167,6 +167,9 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     t_align = np.stack([np.asarray(tr["x0"])[ok], np.asarray(tr["z0"])[ok],
                         np.asarray(tr["theta"])[ok]], axis=-1).astype(np.float64)
     n_found = int(ok.sum())
+    keep = _cap_transitions(t_ca, t_i, t_cb, t_j, t_dist, cfg.max_out, cfg.max_in,
+                            max(1, int(round(cfg.neighbourhood_s * fps))))
+    t_ca, t_i, t_cb, t_j, t_dist, t_align = (x[keep] for x in (t_ca, t_i, t_cb, t_j, t_dist, t_align))
 
     # 2. nodes
     max_len = int(round(cfg.max_edge_s * fps)) if cfg.max_edge_s > 0 else 0
@@ -308,6 +311,29 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         prog.stage("body spheres + masks")
     graph.meta["stage_seconds"] = prog.times
     return graph
+
+
+def _cap_transitions(ca, i, cb, j, dist, max_out, max_in, radius):
+    """Keep the best transitions, at most ``max_out`` leaving and ``max_in`` landing
+    within ``radius`` frames of any one frame (greedy by distance).
+
+    Periodic motion (a guard bounce) has a lattice of near-equal local minima;
+    without a cap the graph fills with interchangeable transitions and the
+    number of paths within a horizon explodes.
+    """
+    order = np.argsort(dist, kind="stable")
+    keep = np.zeros(len(dist), bool)
+    out_used: dict = {}
+    in_used: dict = {}
+    for k in order:
+        ko = (int(ca[k]), int(i[k]) // radius)
+        ki = (int(cb[k]), int(j[k]) // radius)
+        if (max_out and out_used.get(ko, 0) >= max_out) or (max_in and in_used.get(ki, 0) >= max_in):
+            continue
+        keep[k] = True
+        out_used[ko] = out_used.get(ko, 0) + 1
+        in_used[ki] = in_used.get(ki, 0) + 1
+    return keep
 
 
 def _config_dict(cfg):

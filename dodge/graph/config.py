@@ -41,14 +41,18 @@ class GraphConfig:
         ``fast_m``, *static* if none moves ``static_m`` over the whole edge.
     end_effectors : tuple of str
         Joint names measured for speed flags (those present are used).
+    max_out, max_in : int
+        At most this many transitions leave (land) within one neighbourhood
+        of a clip, the best first (0: no cap).  Keeps periodic motion from
+        flooding the graph with interchangeable transitions.
     max_edge_s : float
         Clip edges longer than this are split at action-free frames (so
         paths stay short enough to retime and search); 0 disables.
     """
 
     window_s: float = 1.0 / 3.0
-    threshold: float = 0.06
-    neighbourhood_s: float = 1.0 / 3.0
+    threshold: float = 0.10
+    neighbourhood_s: float = 0.5
     joint_weights: dict | None = None
     distance_backend: str = "numba"
     block: int = 2048
@@ -61,7 +65,9 @@ class GraphConfig:
     end_effectors: tuple = field(default=(
         "LeftHand", "RightHand", "LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase",
         "LeftWrist", "RightWrist", "lhand", "rhand", "lfoot", "rfoot"))
-    max_edge_s: float = 1.0
+    max_out: int = 6
+    max_in: int = 6
+    max_edge_s: float = 0.5
 
     def __post_init__(self):
         if not self.window_s > 0:

@@ -27,6 +27,8 @@ class SearchConfig:
         below this is treated as a hit (a safety margin for the sphere
         approximation of the body; 0 gives the paper's "negative = hit").
     use_grid : bool: try the precomputed grid first.
+    fallback : ``"on_fail"`` (enumerate every path when the grid's candidates
+        all fail) or ``"on_empty"`` (the paper: only when the grid has none).
     max_paths : int: cap of the full enumeration per query.
     grid : GridConfig
     """
@@ -41,6 +43,7 @@ class SearchConfig:
     wt: float = 1.0
     clearance: float = 0.02
     use_grid: bool = True
+    fallback: str = "on_fail"
     max_paths: int = 20000
     grid: GridConfig = field(default_factory=GridConfig)
 
@@ -57,5 +60,8 @@ class SearchConfig:
         for w in ("wa", "wd", "wt"):
             if not getattr(self, w) >= 0:
                 raise ValueError(f"SearchConfig.{w} must be >= 0")
+        if self.fallback not in ("on_fail", "on_empty"):
+            raise ValueError(f"SearchConfig.fallback must be 'on_fail' or 'on_empty', "
+                             f"got {self.fallback!r}")
         if self.clearance < 0:
             raise ValueError("SearchConfig.clearance must be >= 0 m")

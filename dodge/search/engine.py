@@ -49,7 +49,7 @@ class Engine:
     """
 
     def __init__(self, graph, backend: str = "auto", config: SearchConfig | None = None,
-                 **backend_options):
+                 warm_up: bool = True, **backend_options):
         from ..backends import get_backend
         self.graph = graph
         self.config = config or SearchConfig()
@@ -73,6 +73,36 @@ class Engine:
         self._has_grid = "grid_cells" in a
         self._gpaths = grid_path_table(a) if self._has_grid else None
         self._lock = threading.Lock()
+        if warm_up:
+            self.warm_up()
+
+    def warm_up(self) -> None:
+        """Compile / build every kernel once (numba JIT, OpenCL programs) outside timings."""
+        a = self.graph.arrays
+        st = self.initial_state()
+        node_pos = T2.apply_points(st.next_transform(self.graph),
+                                   np.array([[0.0, 1.4, 0.6], [0.0, 1.4, 0.0]]))
+        ball = np.column_stack([node_pos, [0.1, 0.1], [0.2, 0.4]]).astype(np.float32)
+        q = self.prepare(st, ball)
+        table = enumerate_paths(a, self.fps, q["node"], self.config.horizon, max_paths=64)
+        if self._has_grid:
+            grid_candidates(a, q["node"], q["att"], self.config.grid)
+        # force every stage to run on a few candidates, whatever their timing
+        self.evaluate(q, table, exhaustive=True)
+        # and every kernel, with the exact argument types the queries use
+        att32 = np.ascontiguousarray(q["att"], np.float32)
+        off = np.array([0, len(att32)], np.int32)
+        if len(self._mask_body):
+            one = np.zeros(1, np.int32)
+            self.backend.impl.pair_overlap(
+                att32, off, self._mask_body, self._mask_avoid, one, one,
+                np.array([[1, 0, 0, 0]], np.float32), np.array([[0, 1]], np.float32), self.tables)
+        e = np.array([q["edge"]], np.int32)
+        f = np.zeros(1, np.float32)
+        self.backend.impl.pair_min_distance(
+            att32, off, self._spheres, self._frame_off, np.array([0, 1], np.int32), e, f, f,
+            np.full(1, self.fps, np.float32), np.array([[1, 0, 0, 0]], np.float32),
+            np.zeros(1, np.int32))
 
     # ------------------------------------------------------------------ helpers
     def initial_state(self, edge=None, transform=(0.0, 0.0, 0.0)) -> State:
@@ -125,9 +155,28 @@ class Engine:
             ids = grid_candidates(a, q["node"], q["att"], cfg.grid)
             if ids.size:
                 return self._gpaths.take(ids), "grid"
-        table = enumerate_paths(a, self.fps, q["node"], cfg.horizon, plain=True, dodge=True,
-                                max_paths=cfg.max_paths)
+        table = self.enumerate(q)
         return table, ("exhaustive" if exhaustive else "full")
+
+    def enumerate(self, q) -> PathTable:
+        """Every path from the query's node within the horizon that could matter.
+
+        Dodge paths that no p in bounds can align, and plain paths past the
+        attack's last sphere, are left out: evaluating them could not change
+        the result (they would be dropped, or equal a shorter path).
+        """
+        cfg = self.config
+        a = self.graph.arrays
+        fl0 = int(a["edge_flags"][q["edge"]])
+        lead = q["lead"]
+        col = 1 if cfg.align == "arrival" else 0
+        timing = dict(target=q["t_align"], p_min=cfg.p_min, p_max=cfg.p_max, tol=0.5 / self.fps,
+                      lead_fast=lead / cfg.p_max if fl0 & SPEEDUP_OK else lead,
+                      lead_slow=lead / cfg.p_min if fl0 & SLOWDOWN_OK else lead,
+                      dodge_off=self._dodge_t[:, col])
+        plain_until = float(q["att"][-1, 4]) - lead + 1.0 / self.fps
+        return enumerate_paths(a, self.fps, q["node"], cfg.horizon, plain=True, dodge=True,
+                               max_paths=cfg.max_paths, timing=timing, plain_until=plain_until)
 
     # ------------------------------------------------------------------ search
     def dodge(self, state: State, attack, exhaustive: bool = False) -> DodgeResult:
@@ -148,6 +197,15 @@ class Engine:
         ms["candidates"] = (time.perf_counter() - t1) * 1e3
         counts = dict(candidates=table.n_paths)
         res = self.evaluate(q, table, exhaustive=exhaustive, counts=counts, ms=ms)
+        if source == "grid" and not res.found and cfg.fallback == "on_fail":
+            # the grid's cell had candidates but none survived: enumerate everything
+            t2 = time.perf_counter()
+            table = self.enumerate(q)
+            ms["candidates"] += (time.perf_counter() - t2) * 1e3
+            grid_counts = counts
+            counts = dict(candidates=table.n_paths, grid_candidates=grid_counts["candidates"])
+            res = self.evaluate(q, table, exhaustive=False, counts=counts, ms=ms)
+            source = "full"
         res.source = source
         res.t_align = q["t_align"]
         res.counts = counts

@@ -13,6 +13,14 @@ retiming and placement need, so queries do arithmetic only:
 ``prefix``  (x, z, yaw) of the last edge's local frame in the node's frame
 
 Arrays are returned in a :class:`PathTable` (CSR over edges).
+
+Many routes through a motion graph reach the same node at the same time
+with the same placement; their continuations are equivalent for the search.
+The DFS therefore keeps a hash set of visited *prefix states* — (node,
+time, retimable time, placement) quantised to one frame, ``quant_m`` metres
+and ``quant_yaw`` radians — and expands each state once.  This turns an
+exponential enumeration into one bounded by the number of distinct states,
+and removes duplicate candidates (``dedupe=False`` gives every route).
 """
 from __future__ import annotations
 
@@ -95,8 +103,64 @@ def _compose(ax, az, ayaw, bx, bz, byaw):
 
 
 @nb.njit(cache=True)
+def _key(a, t, up, dn, x, z, yaw, fps, qm, qyaw):
+    """64-bit mixed key of a quantised prefix state."""
+    vals = np.empty(7, np.int64)
+    vals[0] = a
+    vals[1] = int(np.floor(t * fps + 0.5))
+    vals[2] = int(np.floor(up * fps + 0.5))
+    vals[3] = int(np.floor(dn * fps + 0.5))
+    vals[4] = int(np.floor(x / qm + 0.5))
+    vals[5] = int(np.floor(z / qm + 0.5))
+    vals[6] = int(np.floor(yaw / qyaw + 0.5))
+    h = np.uint64(1469598103934665603)
+    for k in range(7):
+        h = (h ^ np.uint64(vals[k] & 0xFFFFFFFF)) * np.uint64(1099511628211)
+        h = (h ^ (h >> np.uint64(29))) * np.uint64(0xBF58476D1CE4E5B9)
+    return h | np.uint64(1)   # never 0: 0 marks an empty slot
+
+
+@nb.njit(cache=True)
+def _seen(table, key):
+    """Insert ``key`` into the open-addressing set ``table``; True if it was there.
+
+    ``table[0]`` counts the entries (slot 0 is never used for a key); the
+    caller stops when the set is 3/4 full.
+    """
+    mask = np.uint64(table.shape[0] - 1)
+    i = key & mask
+    while True:
+        v = table[i]
+        if v == key:
+            return True
+        if v == 0 and i != 0:
+            table[i] = key
+            table[0] += np.uint64(1)
+            return False
+        i = (i + np.uint64(1)) & mask
+
+
+@nb.njit(cache=True)
+def _record(count, n, dodge, total, depth, stack_edge, t_at, up_at, dn_at, px, pz, pyaw,
+            o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total):
+    """Write path ``count``: the first ``n`` stacked edges and the prefix state at ``depth``."""
+    for k in range(n):
+        o_edges[count, k] = stack_edge[k]
+    o_len[count] = n
+    o_dodge[count] = dodge
+    o_tpre[count] = t_at[depth]
+    o_up[count] = up_at[depth]
+    o_down[count] = dn_at[depth]
+    o_prefix[count, 0] = px[depth]
+    o_prefix[count, 1] = pz[depth]
+    o_prefix[count, 2] = pyaw[depth]
+    o_total[count] = total
+
+
+@nb.njit(cache=True)
 def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_flags, edge_end,
-         horizon, max_depth, max_paths, want_plain, want_dodge,
+         horizon, max_depth, max_paths, want_plain, want_dodge, dedupe, fps, qm, qyaw, seen,
+         t_plain, target, lead_fast, lead_slow, p_min, p_max, dodge_off, tol,
          o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total):
     """Iterative DFS; fills the o_* buffers, returns (count, truncated)."""
     stack_node = np.empty(max_depth + 1, np.int32)
@@ -112,25 +176,20 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
     depth = 0
     stack_node[0] = start
     stack_next[0] = out_offsets[start]
+    full = np.uint64(3 * seen.shape[0] // 4)
     while depth >= 0:
+        if dedupe and seen[0] >= full:
+            return count, True
         node = stack_node[depth]
         slot = stack_next[depth]
         if slot >= out_offsets[node + 1]:
             # exhausted: a dead end with no out-edges at all counts as a plain path
-            if want_plain and depth > 0 and out_offsets[node] == out_offsets[node + 1]:
+            if (want_plain and depth > 0 and t_at[depth] < t_plain
+                    and out_offsets[node] == out_offsets[node + 1]):
                 if count >= max_paths:
                     return count, True
-                for k in range(depth):
-                    o_edges[count, k] = stack_edge[k]
-                o_len[count] = depth
-                o_dodge[count] = -1
-                o_tpre[count] = t_at[depth]
-                o_up[count] = up_at[depth]
-                o_down[count] = dn_at[depth]
-                o_prefix[count, 0] = px[depth]
-                o_prefix[count, 1] = pz[depth]
-                o_prefix[count, 2] = pyaw[depth]
-                o_total[count] = t_at[depth]
+                _record(count, depth, -1, t_at[depth], depth, stack_edge, t_at, up_at, dn_at,
+                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
                 count += 1
             depth -= 1
             continue
@@ -139,47 +198,57 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
         stack_edge[depth] = e
         dur = edge_dur[e]
         if edge_dodge[e] >= 0:
+            if want_dodge and not np.isnan(target):
+                fast = lead_fast + (t_at[depth] - up_at[depth]) + up_at[depth] / p_max + dodge_off[e]
+                slow = lead_slow + (t_at[depth] - dn_at[depth]) + dn_at[depth] / p_min + dodge_off[e]
+                if fast > target + tol or slow < target - tol:
+                    continue
+            if want_dodge and dedupe and _seen(seen, _key(-1 - e, t_at[depth], up_at[depth],
+                                                         dn_at[depth], px[depth], pz[depth],
+                                                         pyaw[depth], fps, qm, qyaw)):
+                continue
             if want_dodge:
                 if count >= max_paths:
                     return count, True
-                for k in range(depth + 1):
-                    o_edges[count, k] = stack_edge[k]
-                o_len[count] = depth + 1
-                o_dodge[count] = e
-                o_tpre[count] = t_at[depth]
-                o_up[count] = up_at[depth]
-                o_down[count] = dn_at[depth]
-                o_prefix[count, 0] = px[depth]
-                o_prefix[count, 1] = pz[depth]
-                o_prefix[count, 2] = pyaw[depth]
-                o_total[count] = t_at[depth] + dur
+                _record(count, depth + 1, e, t_at[depth] + dur, depth, stack_edge, t_at, up_at, dn_at,
+                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
                 count += 1
             continue
         t_new = t_at[depth] + dur
         fl = edge_flags[e]
         x, z, yw = _compose(px[depth], pz[depth], pyaw[depth],
                             edge_end[e, 0], edge_end[e, 1], edge_end[e, 2])
-        if t_new >= horizon or depth + 1 >= max_depth:
-            if want_plain:
+        up_new = up_at[depth] + (dur if (fl & SPEEDUP_OK) else 0.0)
+        dn_new = dn_at[depth] + (dur if (fl & SLOWDOWN_OK) else 0.0)
+        # could a dodge still be reached in time through this prefix?
+        dodge_alive = want_dodge and t_new < horizon
+        if dodge_alive and not np.isnan(target):
+            dodge_alive = lead_fast + (t_new - up_new) + up_new / p_max <= target + tol
+        if want_plain and t_at[depth] < t_plain and t_new >= t_plain:
+            # the first edge that reaches t_plain ends a plain path
+            if count >= max_paths:
+                return count, True
+            _record(count, depth + 1, -1, t_new, depth, stack_edge, t_at, up_at, dn_at,
+                    px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+            count += 1
+        plain_alive = want_plain and t_new < t_plain
+        if not plain_alive and not dodge_alive:
+            continue
+        if depth + 1 >= max_depth:
+            if plain_alive:  # cut by the depth limit: a (short) plain path
                 if count >= max_paths:
                     return count, True
-                for k in range(depth + 1):
-                    o_edges[count, k] = stack_edge[k]
-                o_len[count] = depth + 1
-                o_dodge[count] = -1
-                o_tpre[count] = t_at[depth]
-                o_up[count] = up_at[depth]
-                o_down[count] = dn_at[depth]
-                o_prefix[count, 0] = px[depth]
-                o_prefix[count, 1] = pz[depth]
-                o_prefix[count, 2] = pyaw[depth]
-                o_total[count] = t_new
+                _record(count, depth + 1, -1, t_new, depth, stack_edge, t_at, up_at, dn_at,
+                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
                 count += 1
+            continue
+        if dedupe and _seen(seen, _key(edge_dst[e], t_new, up_new, dn_new, x, z, yw,
+                                       fps, qm, qyaw)):
             continue
         depth += 1
         t_at[depth] = t_new
-        up_at[depth] = up_at[depth - 1] + (dur if (fl & SPEEDUP_OK) else 0.0)
-        dn_at[depth] = dn_at[depth - 1] + (dur if (fl & SLOWDOWN_OK) else 0.0)
+        up_at[depth] = up_new
+        dn_at[depth] = dn_new
         px[depth] = x
         pz[depth] = z
         pyaw[depth] = yw
@@ -190,7 +259,8 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
 
 
 def enumerate_paths(graph_arrays, fps, node, horizon=2.0, plain=True, dodge=True,
-                    max_depth=32, max_paths=20000) -> PathTable:
+                    max_depth=32, max_paths=20000, dedupe=True, quant_m=0.05,
+                    quant_yaw=np.radians(5.0), timing=None, plain_until=None) -> PathTable:
     """All paths from ``node`` within ``horizon`` seconds (see module docstring).
 
     ``graph_arrays`` is ``MotionGraph.arrays``.  Dodge paths end at their
@@ -205,9 +275,21 @@ def enumerate_paths(graph_arrays, fps, node, horizon=2.0, plain=True, dodge=True
     o_dodge = np.empty(max_paths, np.int32)
     o_tpre, o_up, o_down, o_total = (np.empty(max_paths) for _ in range(4))
     o_prefix = np.empty((max_paths, 3))
+    seen = np.zeros(1 << int(np.ceil(np.log2(8 * max_paths + 16))), np.uint64)
+    if timing is None:
+        target, lead_fast, lead_slow, p_min, p_max, tol = np.nan, 0.0, 0.0, 1.0, 1.0, 0.0
+        dodge_off = np.zeros(len(dur))
+    else:
+        target, lead_fast, lead_slow, p_min, p_max, tol, dodge_off = (
+            timing[k] for k in ("target", "lead_fast", "lead_slow", "p_min", "p_max", "tol",
+                                "dodge_off"))
+    t_plain = float(horizon if plain_until is None else min(horizon, plain_until))
     n, trunc = _dfs(np.int32(node), a["out_offsets"], a["out_edges"], a["edge_dst"], dur,
                     a["edge_dodge"], a["edge_flags"], a["edge_end"].astype(np.float64),
                     float(horizon), int(max_depth), int(max_paths), bool(plain), bool(dodge),
+                    bool(dedupe), float(fps), float(quant_m), float(quant_yaw), seen,
+                    t_plain, float(target), float(lead_fast), float(lead_slow), float(p_min),
+                    float(p_max), np.asarray(dodge_off, np.float64), float(tol),
                     o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
     lens = o_len[:n]
     offs = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
