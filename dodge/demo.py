@@ -55,8 +55,12 @@ def graph_for(motion_set_factory, key: dict, rebuild=False, progress=True, graph
     return g
 
 
-def random_queries(graph, n, seed):
-    """``n`` seeded (state, ball) pairs: the character idling, balls at head or chest."""
+def random_queries(graph, n, seed, **ball_kw):
+    """``n`` seeded (state, ball) pairs: the character idling, balls at head or chest.
+
+    ``ball_kw`` goes to :func:`dodge.attacks.random_balls` (distance, height,
+    speed, radius ranges).
+    """
     from .attacks import random_balls
     from .search.state import State
     a = graph.arrays
@@ -76,7 +80,7 @@ def random_queries(graph, n, seed):
         j = head if rng.random() < 0.5 else chest
         targets.append(pos[a["frame_offsets"][e] + f, j])
         states.append(st)
-    balls = random_balls(n, seed=seed + 1, targets=np.array(targets))
+    balls = random_balls(n, seed=seed + 1, targets=np.array(targets), **ball_kw)
     return states, balls
 
 

@@ -41,3 +41,28 @@ def mocap() -> Path:
 @pytest.fixture(scope="session")
 def boxing(mocap) -> Path:
     return mocap / "cmu-boxing"
+
+
+@pytest.fixture(scope="session")
+def boxing_set(boxing):
+    """box-1 + box-2 with mirrored copies, on box-1's skeleton (metres, 60 fps)."""
+    from dodge.motionset import load_motion_set
+    return load_motion_set([boxing / "box-1.bvh", boxing / "box-2.bvh"],
+                           annotations=boxing / "annotations.json", scale=0.01, mirror=True,
+                           retarget_to="box-1")
+
+
+@pytest.fixture(scope="session")
+def boxing_graph(boxing_set):
+    """The default motion graph of ``boxing_set`` with its grids (built once per session)."""
+    from dodge.graph.build import build_graph
+    from dodge.search.grid import build_grids
+    g = build_graph(boxing_set)
+    build_grids(g)
+    return g
+
+
+@pytest.fixture(scope="session")
+def synthetic_set():
+    from dodge.datasets import synthetic_boxer
+    return synthetic_boxer(seed=0)

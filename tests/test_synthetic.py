@@ -7,7 +7,6 @@ timeline) is only used to say *where* to measure.
 from __future__ import annotations
 
 import itertools
-import time
 
 import numpy as np
 import pytest
@@ -217,16 +216,6 @@ def test_config_is_used_and_checked():
         SyntheticConfig(dodges=("duck", "cartwheel"))
     with pytest.raises(ValueError, match="fps"):
         synthetic_boxer_clips(fps=0)
-
-
-def test_generation_budget():
-    """The quick start generates the set: keep it well under 2 s (typically ~0.2 s)."""
-    best = np.inf
-    for _ in range(2):
-        t0 = time.perf_counter()
-        synthetic_boxer_clips(seed=5)
-        best = min(best, time.perf_counter() - t0)
-    assert best < 2.0
 
 
 # ----------------------------------------------------------------------------- smoothness

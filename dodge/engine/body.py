@@ -1,8 +1,11 @@
 """Body spheres: the body region as a union of spheres (DESIGN.md §4 "Body spheres").
 
-Every bone (joint → child, or joint → End Site) carries spheres spaced
-along it, no further apart than their radius, with a radius chosen by body
-part from :class:`BodyModel.radii` (data, overridable).  The CMU ``Head``
+Every bone (joint → child, or joint → End Site) is a capsule whose radius
+is chosen by body part from :class:`BodyModel.radii` (data, overridable).
+It is covered by spheres from end to end, at most ``spacing * r`` apart,
+each of radius ``sqrt(r² + (d/2)²)`` (d the actual spacing), so that the
+union of the spheres contains the capsule: a positive sphere distance
+means a positive capsule distance.  The CMU ``Head``
 joint is the base of the skull with a zero End Site, so the head is one
 sphere lifted ``head_lift`` metres above the Head joint along the
 neck → head direction.
@@ -107,12 +110,15 @@ def sphere_layout(skeleton, model: BodyModel | None = None) -> SphereLayout:
     A, C, T, R, P, JO = [], [], [], [], [], []
 
     def add(a, c, length, part, joint):
+        # n+1 spheres from end to end, spacing d <= spacing*r, radius
+        # sqrt(r^2 + (d/2)^2): their union contains the capsule of radius r
         r = model.radii[part]
         if r <= 0:
             return
         n = max(1, int(np.ceil(length / (model.spacing * r))))
-        for k in range(n):
-            A.append(a); C.append(c); T.append((k + 0.5) / n); R.append(r)
+        rc = float(np.sqrt(r * r + (length / (2 * n)) ** 2))
+        for k in range(n + 1):
+            A.append(a); C.append(c); T.append(k / n); R.append(rc)
             P.append(part); JO.append(joint)
 
     head = None
