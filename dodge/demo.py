@@ -110,7 +110,8 @@ def run_demo(args) -> int:
           f"{s['dodges_kept']} dodges kept ({s['dodges_lost']} lost)")
     eng = Engine(g, backend=args.backend)
     print(f"back end: {eng.backend.describe()}")
-    states, balls = random_queries(g, args.n, args.seed)
+    states, balls = random_queries(g, args.n, args.seed, distance=tuple(args.distance),
+                                   speed=tuple(args.speed), radius=args.radius)
     # warm-up (numba compilation, OpenCL build) outside the timings
     eng.dodge(states[0], balls[0])
     found = dodges = hits = 0
@@ -133,8 +134,17 @@ def run_demo(args) -> int:
             dodges += 1
             last = (st, ball, r, clip)
     n = len(balls)
-    print(f"\n{n} balls: safe {found} ({100 * found / n:.0f}%), of which dodges {dodges}, "
-          f"evasions {found - dodges}; hits among returned paths (exact capsule check): {hits}")
+    ex = [eng.dodge(st, ball, exhaustive=True) for st, ball in zip(states, balls)]
+    ex_found = sum(r.found for r in ex)
+    ex_dodges = sum(r.kind == "dodge" for r in ex)
+    arrival = np.array([eng.prepare(st, b)["t_align"] for st, b in zip(states, balls)])
+    print(f"\n{n} balls (arrival {np.percentile(arrival, 10):.2f}-{np.percentile(arrival, 90):.2f} s, "
+          f"10th-90th percentile): safe {found} ({100 * found / n:.1f}%), of which dodges {dodges}, "
+          f"evasions {found - dodges}")
+    print(f"  hits among returned paths (exact capsule check): {hits}")
+    print(f"  exhaustive search over every path within the horizon: safe {ex_found} "
+          f"({100 * ex_found / n:.1f}%), dodges {ex_dodges} -- the default search finds "
+          f"{100 * found / max(ex_found, 1):.0f}% of what is possible")
     for src, v in ms.items():
         if v:
             print(f"  {src:<5s} {len(v):4d} queries  median {np.median(v):7.2f} ms  "
@@ -160,6 +170,11 @@ def add_parser(sub):
     p.add_argument("--scale", type=float, default=1.0, help="length unit of --bvh files, metres")
     p.add_argument("--mirror", action="store_true", help="add mirrored copies of --bvh clips")
     p.add_argument("-n", type=int, default=200, help="number of balls (default 200)")
+    p.add_argument("--distance", type=float, nargs=2, default=(3.0, 5.0), metavar=("MIN", "MAX"),
+                   help="ball origin distance range, m (default 3 5)")
+    p.add_argument("--speed", type=float, nargs=2, default=(6.0, 12.0), metavar=("MIN", "MAX"),
+                   help="ball speed range, m/s (default 6 12)")
+    p.add_argument("--radius", type=float, default=0.1, help="ball radius, m (default 0.1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto", help="numpy, numba, opencl or auto")
     p.add_argument("--out", default="dodge-demo", help="output folder (default ./dodge-demo)")
