@@ -76,6 +76,20 @@ class Attack:
     def times(self) -> np.ndarray:
         return self.spheres[:, 4]
 
+    def crop(self, centre, radius: float) -> "Attack":
+        """The spheres within ``radius`` metres of ``centre`` (world, metres), times kept.
+
+        The paper's attack regions are the part of the attack near the
+        defender; cropping a ball that way makes its first sphere time the
+        moment it comes close (what ``align="start"`` aligns to).
+        """
+        c = np.asarray(centre, np.float64).reshape(3)
+        d = np.linalg.norm(self.spheres[:, :3] - c, axis=1)
+        keep = d <= radius
+        if not keep.any():
+            raise ValueError(f"Attack.crop: no sphere within {radius} m of {c.tolist()}")
+        return Attack(self.spheres[keep], name=self.name)
+
     @classmethod
     def ball(cls, origin, target, speed, radius=0.1, t0=0.0, fps=60, gravity=False,
              duration=None, past=0.5):

@@ -1,0 +1,91 @@
+"""``dodge bench table1``: the paper's Table 1 on the real boxing data (issue 5).
+
+{candidates found in the grid, not found} × {opencl, numba, numpy}:
+milliseconds per query (median) and candidates before and after pruning,
+measured in one run, once with the paper's settings (``align="start"``,
+whole-attack pruning, the full enumeration only when the grid cell is
+empty) and once with the defaults.  The paper's figures (Pentium 4 with a
+GeForce FX5700): 14 ms with the grid, 225 ms without; about 5 → 3 and
+100 → 70 candidates before → after pruning.
+
+Attacks: seeded balls (5–8 m away, 4–7 m/s, radius 6 cm) aimed at the head
+or chest of the character idling in the graph, cropped to the part within
+1.5 m of the target (the paper's attack regions are near the defender).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def _run(engine, states, balls):
+    rows = {"grid": [], "full": []}
+    for st, b in zip(states, balls):
+        r = engine.dodge(st, b)
+        src = "grid" if r.source == "grid" else "full"
+        c = r.counts
+        rows[src].append((r.stage_ms["total"], c.get("candidates", 0),
+                          c.get("after_pruning", c.get("after_timing", 0)), r.found))
+    return rows
+
+
+def main(argv=None) -> int:
+    from ..attack import Attack
+    from ..backends import available_backends
+    from ..demo import random_queries
+    from ..graph.build import build_graph
+    from ..motionset import load_motion_set
+    from ..search.config import SearchConfig
+    from ..search.engine import Engine
+    from ..search.grid import build_grids
+    from .build import _mocap
+
+    ap = argparse.ArgumentParser(prog="dodge bench table1", description=__doc__.splitlines()[0])
+    ap.add_argument("--mocap", default=None)
+    ap.add_argument("-n", type=int, default=100, help="queries per configuration (default 100)")
+    ap.add_argument("--numpy-n", type=int, default=50, help="queries for the numpy back end")
+    ap.add_argument("--backends", nargs="+", default=None)
+    args = ap.parse_args(argv)
+    box = _mocap(args.mocap) / "cmu-boxing"
+    ms = load_motion_set([box / "box-1.bvh", box / "box-2.bvh"], annotations=box / "annotations.json",
+                         scale=0.01, mirror=True, retarget_to="box-1")
+    g = build_graph(ms)
+    build_grids(g)
+    states, balls = random_queries(g, args.n, seed=7, distance=(5.0, 8.0), speed=(4.0, 7.0),
+                                   radius=0.06)
+    # crop each ball to 1.5 m around where it was aimed (its last sphere is 0.5 m past it)
+    cropped = []
+    for b in balls:
+        tgt = b.spheres[-1, :3] - 0.5 * (b.spheres[-1, :3] - b.spheres[0, :3]) / np.linalg.norm(
+            b.spheres[-1, :3] - b.spheres[0, :3])
+        cropped.append(b.crop(tgt, 1.5))
+    avail = available_backends()
+    backends = args.backends or [b for b in ("opencl", "numba", "numpy") if avail.get(b) == ""]
+    settings = [("paper", SearchConfig(align="start", prune="whole", fallback="on_empty")),
+                ("default", SearchConfig())]
+    print(f"Table 1 on box-1+2 mirrored ({g.n_nodes} nodes, {g.n_edges} edges); "
+          f"{args.n} queries ({args.numpy_n} for numpy)")
+    print(f"{'settings':<8s} {'backend':<8s} {'candidates':<10s} {'queries':>7s} {'ms median':>9s} "
+          f"{'ms p95':>7s} {'before':>7s} {'after':>6s} {'safe':>5s}")
+    for sname, cfg in settings:
+        for be in backends:
+            eng = Engine(g, backend=be, config=cfg)
+            n = args.numpy_n if be == "numpy" else args.n
+            rows = _run(eng, states[:n], cropped[:n])
+            for src, label in (("grid", "in grid"), ("full", "not found")):
+                r = np.array(rows[src], dtype=float).reshape(-1, 4)
+                if not len(r):
+                    print(f"{sname:<8s} {be:<8s} {label:<10s} {0:7d}")
+                    continue
+                print(f"{sname:<8s} {be:<8s} {label:<10s} {len(r):7d} {np.median(r[:, 0]):9.2f} "
+                      f"{np.percentile(r[:, 0], 95):7.2f} {r[:, 1].mean():7.1f} {r[:, 2].mean():6.1f} "
+                      f"{int(r[:, 3].sum()):5d}")
+    print("paper (Pentium 4 + GeForce FX5700): in grid 14 ms, 5 -> 3 candidates; "
+          "not found 225 ms, 100 -> 70 candidates")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
