@@ -24,17 +24,19 @@ from . import timing as TM
 from .config import SearchConfig
 from .grid import grid_candidates, grid_path_table
 from .paths import PathTable, enumerate_paths
+from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish
 from .result import DodgeResult
 from .state import State, initial_state
 
 __all__ = ["Engine"]
 
 
-def _inv_placement(pl: np.ndarray) -> np.ndarray:
-    """Inverse of placements ``(n, 4)`` (c, s, tx, tz) → float64 (n, 4)."""
-    c, s, tx, tz = pl[:, 0], pl[:, 1], pl[:, 2], pl[:, 3]
-    # p' = R^T (p - t); R^T has (c, -s)
-    return np.stack([c, -s, -(c * tx - s * tz), -(s * tx + c * tz)], axis=-1)
+def _attack_rows(attacks):
+    """A list of ``(K, 5)`` attack arrays from Attacks, arrays or an AttackBatch."""
+    if hasattr(attacks, "rows"):
+        return attacks.rows()
+    return [x.spheres if isinstance(x, Attack) else validate_attack_array(x, f"attacks[{i}]")
+            for i, x in enumerate(attacks)]
 
 
 class Engine:
@@ -184,150 +186,107 @@ class Engine:
 
         With ``exhaustive=True`` there is no grid and no pruning: every path
         within the horizon is evaluated exactly (the reference that measures
-        what the grid and the pruning lose).
+        what the grid and the pruning lose).  This is :meth:`dodge_batch` on
+        one query.
         """
-        cfg = self.config
-        a = self.graph.arrays
-        ms = {}
         t0 = time.perf_counter()
-        q = self.prepare(state, attack)
-        ms["prepare"] = (time.perf_counter() - t0) * 1e3
-        t1 = time.perf_counter()
-        table, source = self.candidates(q, exhaustive)
-        ms["candidates"] = (time.perf_counter() - t1) * 1e3
-        counts = dict(candidates=table.n_paths)
-        res = self.evaluate(q, table, exhaustive=exhaustive, counts=counts, ms=ms)
-        if source == "grid" and not res.found and cfg.fallback == "on_fail":
-            # the grid's cell had candidates but none survived: enumerate everything
-            t2 = time.perf_counter()
-            table = self.enumerate(q)
-            ms["candidates"] += (time.perf_counter() - t2) * 1e3
-            grid_counts = counts
-            counts = dict(candidates=table.n_paths, grid_candidates=grid_counts["candidates"])
-            res = self.evaluate(q, table, exhaustive=False, counts=counts, ms=ms)
-            source = "full"
-        res.source = source
-        res.t_align = q["t_align"]
-        res.counts = counts
+        ms = {}
+        out = self.dodge_batch([state], [attack], exhaustive=exhaustive, _ms=ms)
+        res = self.result(out, 0)
         ms["total"] = (time.perf_counter() - t0) * 1e3
         res.stage_ms = ms
-        if table.truncated:
-            res.counts["truncated"] = True
         return res
 
-    def evaluate(self, q, table: PathTable, exhaustive=False, counts=None, ms=None) -> DodgeResult:
-        """Stages 3–5 on a candidate table (see module docstring)."""
+    def dodge_batch(self, states, attacks, exhaustive: bool = False, _ms=None) -> BatchResult:
+        """Search for many (state, attack) queries at once; results as :class:`BatchResult`.
+
+        ``states`` is a sequence of :class:`State`; ``attacks`` a sequence of
+        :class:`~dodge.Attack` / ``(K, 5)`` arrays, or an
+        :class:`~dodge.attacks.AttackBatch`.  The candidates of the whole
+        batch go through each stage with one launch per kernel (two rounds
+        where grid queries fall back to the full enumeration).  Identical to
+        calling :meth:`dodge` one by one.
+        """
         cfg = self.config
-        a = self.graph.arrays
-        counts = {} if counts is None else counts
-        ms = {} if ms is None else ms
+        ms = {} if _ms is None else _ms
         t = time.perf_counter()
-        if table.n_paths == 0:
-            return DodgeResult(False, reason="no path from the next node within the horizon")
-        col = 1 if cfg.align == "arrival" else 0
-        is_dodge = table.dodge_edge >= 0
-        off = np.where(is_dodge, self._dodge_t[np.maximum(table.dodge_edge, 0), col], np.nan)
-        target = np.full(table.n_paths, q["t_align"])
-        fl0 = int(a["edge_flags"][q["edge"]])
-        lead_up = q["lead"] if fl0 & SPEEDUP_OK else 0.0
-        lead_down = q["lead"] if fl0 & SLOWDOWN_OK else 0.0
-        p, code = TM.solve_p(q["lead"], lead_up, lead_down, table.t_pre, table.s_up,
-                             table.s_down, off, target, cfg.p_min, cfg.p_max, 0.5 / self.fps)
-        keep = code == 0
-        counts["after_timing"] = int(keep.sum())
-        if not keep.any():
-            return self._fail("no candidate can be retimed to meet the attack "
-                              f"(p outside [{cfg.p_min}, {cfg.p_max}] or nothing to scale)", ms, t)
-        table = table.take(np.nonzero(keep)[0])
-        p = p[keep]
-        is_dodge = table.dodge_edge >= 0
-        tl = TM.build_timelines(table.offsets, table.edges, p, self.dur, a["edge_flags"],
-                                self._edge_end, self.fps, q["edge"], q["f0"], q["lead"],
-                                q["cur_place"], self._dodge_t, table.dodge_edge)
-        seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dwin, dplace, end_t = tl
-        ms["timing"] = (time.perf_counter() - t) * 1e3
+        atts = _attack_rows(attacks)
+        states = list(states)
+        if len(states) != len(atts):
+            raise ValueError(f"dodge_batch: {len(states)} states but {len(atts)} attacks")
+        n = len(states)
+        out = BatchResult.empty(n)
+        qs = []
+        for i, (st, att) in enumerate(zip(states, atts)):
+            try:
+                qs.append(self.prepare(st, att))
+            except ValueError as e:
+                raise ValueError(f"query {i}: {e}") if n > 1 else e from None
+        ms["prepare"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
-        n = table.n_paths
-        att32 = np.ascontiguousarray(q["att"], np.float32)
-        att_off = np.array([0, len(att32)], np.int32)
-        # stage 4: pruning (dodge paths only)
-        Va = np.ones(n)
-        alive = np.ones(n, bool)
-        di = np.nonzero(is_dodge)[0]
-        if di.size:
-            pm = a["edge_mask"][table.dodge_edge[di]].astype(np.int32)
-            pl = _inv_placement(dplace[di]).astype(np.float32)
-            if cfg.prune == "whole":
-                win = np.tile(np.array([-np.inf, np.inf], np.float32), (di.size, 1))
-            else:
-                win = dwin[di].astype(np.float32)
-            cnt = self.backend.impl.pair_overlap(att32, att_off, self._mask_body, self._mask_avoid,
-                                                 np.zeros(di.size, np.int32), pm,
-                                                 np.ascontiguousarray(pl), np.ascontiguousarray(win),
-                                                 self.tables)
-            body = cnt["body"].sum(axis=1)
-            avoid = cnt["avoid"].sum(axis=1)
-            attk = cnt["attack"].sum(axis=1)
-            Va[di] = np.where(attk > 0, 1.0 - avoid / np.maximum(attk, 1), 1.0)
-            if not exhaustive:
-                alive[di[body > 0]] = False
-        counts["after_pruning"] = int(alive.sum())
-        ms["pruning"] = (time.perf_counter() - t) * 1e3
+        tables, src = [], np.zeros(n, np.int8)
+        for i, q in enumerate(qs):
+            tab, source = self.candidates(q, exhaustive)
+            tables.append(tab)
+            src[i] = SOURCES.index(source)
+        table = PathTable.concat(tables)
+        qidx = np.repeat(np.arange(n), [t_.n_paths for t_ in tables])
+        ms["candidates"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
-        if not alive.any():
-            return self._fail("every candidate's body-always region meets the attack", ms, t)
-        # stage 5: minimum distances of the survivors
-        ii = np.nonzero(alive)[0]
-        sub_off = np.concatenate([[0], np.cumsum(seg_off[ii + 1] - seg_off[ii])]).astype(np.int32)
-        sel = np.concatenate([np.arange(seg_off[k], seg_off[k + 1]) for k in ii])
-        md, tmin, bidx, aidx = self.backend.impl.pair_min_distance(
-            att32, att_off, self._spheres, self._frame_off, sub_off,
-            np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),
-            seg_f0[sel].astype(np.float32), seg_rate[sel].astype(np.float32),
-            np.ascontiguousarray(seg_place[sel], np.float32), np.zeros(ii.size, np.int32))
-        md = md.astype(np.float64)
-        Vd = md
-        Vt = (1.0 - p[ii]) ** 2
-        V = cfg.wa * Va[ii] + cfg.wd * Vd + cfg.wt * Vt
-        safe = md >= cfg.clearance
-        counts["evaluated"] = int(ii.size)
-        counts["safe"] = int(safe.sum())
-        counts["safe_dodges"] = int((safe & is_dodge[ii]).sum())
+        rows = np.arange(n)
+        evaluate_batch(self, qs, table, qidx, exhaustive, out, rows)
+        out.source[:] = src
+        if cfg.fallback == "on_fail" and not exhaustive:
+            redo = np.nonzero((src == 0) & ~out.found)[0]
+            if redo.size:
+                out.grid_candidates[redo] = out.candidates[redo]
+                t2 = time.perf_counter()
+                tabs = [self.enumerate(qs[i]) for i in redo]
+                ms["candidates"] += (time.perf_counter() - t2) * 1e3
+                qidx2 = np.repeat(np.arange(redo.size), [t_.n_paths for t_ in tabs])
+                for f in ("after_timing", "after_pruning", "evaluated", "safe"):
+                    getattr(out, f)[redo] = 0
+                evaluate_batch(self, [qs[i] for i in redo], PathTable.concat(tabs), qidx2,
+                               False, out, redo)
+                out.source[redo] = 1
         ms["evaluation"] = (time.perf_counter() - t) * 1e3
-        if not safe.any():
-            return self._fail(f"every candidate comes closer than {cfg.clearance} m "
-                              "to the attack (hit)", ms, t)
-        Vs = np.where(safe, V, np.inf)
-        # prefer a real dodge over a plain path when both are safe (ties by V)
-        k = int(np.argmin(Vs))
-        best = ii[k]
-        path = table.path(best).copy()
-        pk = float(p[best])
-        flags = a["edge_flags"][path]
-        scal = TM.scalable_mask(flags, pk)
-        if table.dodge_edge[best] >= 0:
-            scal[-1] = False
-        res = DodgeResult(True, kind="dodge" if table.dodge_edge[best] >= 0 else "evade",
-                          path=path, dodge_edge=int(table.dodge_edge[best]), p=pk,
-                          scaled_edges=np.concatenate([
-                              [q["edge"]] if TM.scalable_mask(np.array([fl0]), pk)[0] else [],
-                              path[scal]]).astype(np.int32),
-                          Va=float(Va[best]), Vd=float(Vd[k]),
-                          Vt=float(Vt[k]), V=float(V[k]), min_distance=float(md[k]),
-                          t_min=float(tmin[k]))
-        if res.dodge_edge >= 0:
-            col = 1 if cfg.align == "arrival" else 0
-            res.t_dodge = float(dwin[best, col])
-        s0, s1 = seg_off[best], seg_off[best + 1]
-        res.segments = dict(edge=seg_edge[s0:s1].copy(), t0=seg_t0[s0:s1].copy(),
-                            f0=seg_f0[s0:s1].copy(), rate=seg_rate[s0:s1].copy(),
-                            place=seg_place[s0:s1].copy(), end_t=float(end_t[best]),
-                            w_node=np.asarray(q["w_node"]))
-        return res
+        return finish(out)
 
-    def _fail(self, reason, ms, t):
-        ms.setdefault("evaluation", (time.perf_counter() - t) * 1e3)
-        return DodgeResult(False, reason=reason)
+    def result(self, out: BatchResult, i: int) -> DodgeResult:
+        """Row ``i`` of a :class:`BatchResult` as a :class:`DodgeResult`."""
+        counts = dict(candidates=int(out.candidates[i]), after_timing=int(out.after_timing[i]),
+                      after_pruning=int(out.after_pruning[i]), evaluated=int(out.evaluated[i]),
+                      safe=int(out.safe[i]))
+        if out.grid_candidates[i]:
+            counts["grid_candidates"] = int(out.grid_candidates[i])
+        src = SOURCES[int(out.source[i])]
+        if not out.found[i]:
+            return DodgeResult(False, reason=out.reason_text(i), source=src, counts=counts,
+                               t_align=float(out.t_align[i]))
+        ch = out.seg["chosen"][i]
+        path = ch["path"]
+        pk = float(out.p[i])
+        scal = TM.scalable_mask(self.graph.arrays["edge_flags"][path], pk)
+        if out.dodge_edge[i] >= 0:
+            scal[-1] = False
+        cur = int(ch["edge"][0])
+        cur_scaled = abs(ch["rate"][0] - self.fps) > 1e-9
+        seg = {k: ch[k] for k in ("edge", "t0", "f0", "rate", "place", "end_t")}
+        seg["w_node"] = out.w_node[i].copy()
+        scaled = np.concatenate([[cur] if cur_scaled else [], path[scal]]).astype(np.int32)
+        return DodgeResult(
+            True, kind=KINDS[int(out.kind[i])], path=path, dodge_edge=int(out.dodge_edge[i]),
+            p=pk, scaled_edges=scaled, Va=float(out.Va[i]), Vd=float(out.Vd[i]),
+            Vt=float(out.Vt[i]), V=float(out.V[i]), min_distance=float(out.min_distance[i]),
+            t_min=float(out.t_min[i]), t_align=float(out.t_align[i]),
+            t_dodge=float(out.t_dodge[i]), counts=counts, source=src, segments=seg)
+
+    def evaluate(self, q, table: PathTable, exhaustive=False) -> DodgeResult:
+        """Stages 3–5 for one prepared query and a candidate table."""
+        out = BatchResult.empty(1)
+        evaluate_batch(self, [q], table, np.zeros(table.n_paths, np.int64), exhaustive, out,
+                       np.arange(1))
+        return self.result(finish(out), 0)
 
     # ------------------------------------------------------------------ synthesis
     def synthesize(self, state: State, result: DodgeResult, fps: float | None = None,

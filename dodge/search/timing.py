@@ -29,6 +29,7 @@ def solve_p(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_
 
     ``lead`` (s) until the next node, of which ``lead_up``/``lead_down`` may
     be sped up / slowed down (the rest of the current edge, by its flags),
+    each ``(n,)`` per path (paths of several queries may be mixed),
     ``t_pre``/``s_up``/``s_down`` per path,
     ``dodge_off`` (s): the alignment point's offset inside the dodge edge,
     ``target`` (s, query time) per path.  ``tol`` (s): natural timing within
@@ -40,11 +41,11 @@ def solve_p(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_
     for k in range(n):
         if np.isnan(dodge_off[k]):
             continue
-        t_nat = lead + t_pre[k] + dodge_off[k]
+        t_nat = lead[k] + t_pre[k] + dodge_off[k]
         if abs(t_nat - target[k]) <= tol:
             continue
         late = t_nat > target[k]
-        S = (s_up[k] + lead_up) if late else (s_down[k] + lead_down)
+        S = (s_up[k] + lead_up[k]) if late else (s_down[k] + lead_down[k])
         if S <= 0.0:
             code[k] = NO_SCALABLE_EDGE
             continue
@@ -82,8 +83,10 @@ def build_timelines(path_offsets, path_edges, p, edge_dur, edge_flags, edge_end,
     (query seconds of the retimed dodge range, NaN for plain paths),
     ``dodge_place (n, 4)`` (dodge edge frame → node frame), ``end_t (n,)``.
 
-    ``cur_place`` = (c, s, tx, tz) of the current edge's frame in the node
-    frame; the node frame is the identity placement.
+    Per path (so paths of several queries can be mixed): ``cur_edge (n,)``,
+    ``cur_f0 (n,)`` frames, ``lead (n,)`` seconds and ``cur_place (n, 4)`` =
+    (c, s, tx, tz) of the current edge's frame in the node frame (the node
+    frame is the identity placement).
     """
     n = path_offsets.shape[0] - 1
     seg_offsets = np.empty(n + 1, np.int32)
@@ -101,18 +104,18 @@ def build_timelines(path_offsets, path_edges, p, edge_dur, edge_flags, edge_end,
     end_t = np.empty(n)
     for k in range(n):
         s0 = seg_offsets[k]
-        seg_edge[s0] = cur_edge
+        seg_edge[s0] = cur_edge[k]
         seg_t0[s0] = 0.0
-        seg_f0[s0] = cur_f0
+        seg_f0[s0] = cur_f0[k]
         pk = p[k]
-        fl0 = edge_flags[cur_edge]
+        fl0 = edge_flags[cur_edge[k]]
         r0 = fps
         if (pk > 1.0 and (fl0 & SPEEDUP_OK)) or (pk < 1.0 and (fl0 & SLOWDOWN_OK)):
             r0 = fps * pk
         seg_rate[s0] = r0
         for q in range(4):
-            seg_place[s0, q] = cur_place[q]
-        t = lead * fps / r0
+            seg_place[s0, q] = cur_place[k, q]
+        t = lead[k] * fps / r0
         c, s, tx, tz = 1.0, 0.0, 0.0, 0.0
         for i in range(path_offsets[k], path_offsets[k + 1]):
             e = path_edges[i]

@@ -1,0 +1,247 @@
+"""Batched search: many (state, attack) queries through each stage at once (issue 6).
+
+DESIGN.md §4 "Pruning": "all (attack, candidate) pairs of a query, or of a
+whole batch of queries, in one launch".  :func:`evaluate_batch` runs stages
+3–5 (retiming, ``pair_overlap`` pruning, ``pair_min_distance`` evaluation,
+choice) on the candidates of any number of queries with one launch per
+kernel; :meth:`Engine.dodge` is this function on a batch of one, so batch
+and single results are identical by construction.
+
+Results are struct-of-arrays (:class:`BatchResult`), the chosen paths CSR.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+from . import timing as TM
+from .paths import PathTable
+
+# reason codes (BatchResult.reason)
+FOUND, NO_PATH, NO_TIMING, ALL_PRUNED, ALL_HIT = 0, 1, 2, 3, 4
+REASONS = {
+    FOUND: "",
+    NO_PATH: "no path from the next node within the horizon",
+    NO_TIMING: "no candidate can be retimed to meet the attack (p outside its bounds or "
+               "nothing to scale)",
+    ALL_PRUNED: "every candidate's body-always region meets the attack",
+    ALL_HIT: "every candidate comes closer than the clearance to the attack (hit)",
+}
+SOURCES = ("grid", "full", "exhaustive")
+KINDS = ("", "dodge", "evade")
+
+
+def inv_placement(pl: np.ndarray) -> np.ndarray:
+    """Inverse of placements ``(n, 4)`` (c, s, tx, tz) → float64 (n, 4)."""
+    c, s, tx, tz = pl[:, 0], pl[:, 1], pl[:, 2], pl[:, 3]
+    return np.stack([c, -s, -(c * tx - s * tz), -(s * tx + c * tz)], axis=-1)
+
+
+@dataclass
+class BatchResult:
+    """Results of ``n`` queries, struct-of-arrays.
+
+    Attributes (all ``(n,)`` unless noted)
+    --------------------------------------
+    found : bool; reason : int8 code (``REASONS``); kind : int8 (0 none, 1 dodge, 2 evade)
+    p, Va, Vd, Vt, V, min_distance (m), t_min (s), t_align (s), t_dodge (s) : float64
+    dodge_edge : int32 (-1 none); source : int8 index into ``SOURCES``
+    candidates, after_timing, after_pruning, evaluated, safe : int32 counts per stage
+    grid_candidates : int32 (the grid's count when the full enumeration followed)
+    path_offsets (n+1,), path_edges : int32 CSR of the chosen paths
+    seg_* : CSR of the chosen timelines (for synthesis), ``seg_offsets (n+1,)``
+    """
+
+    n: int
+    found: np.ndarray = None
+    reason: np.ndarray = None
+    kind: np.ndarray = None
+    p: np.ndarray = None
+    Va: np.ndarray = None
+    Vd: np.ndarray = None
+    Vt: np.ndarray = None
+    V: np.ndarray = None
+    min_distance: np.ndarray = None
+    t_min: np.ndarray = None
+    t_align: np.ndarray = None
+    t_dodge: np.ndarray = None
+    dodge_edge: np.ndarray = None
+    source: np.ndarray = None
+    candidates: np.ndarray = None
+    after_timing: np.ndarray = None
+    after_pruning: np.ndarray = None
+    evaluated: np.ndarray = None
+    safe: np.ndarray = None
+    grid_candidates: np.ndarray = None
+    path_offsets: np.ndarray = None
+    path_edges: np.ndarray = None
+    seg: dict = field(default_factory=dict, repr=False)
+    w_node: np.ndarray = None
+
+    @classmethod
+    def empty(cls, n: int) -> "BatchResult":
+        f = np.full
+        return cls(n, found=np.zeros(n, bool), reason=f(n, NO_PATH, np.int8),
+                   kind=np.zeros(n, np.int8), p=np.ones(n), Va=f(n, np.nan), Vd=f(n, np.nan),
+                   Vt=f(n, np.nan), V=f(n, np.inf), min_distance=f(n, np.nan), t_min=f(n, np.nan),
+                   t_align=f(n, np.nan), t_dodge=f(n, np.nan), dodge_edge=f(n, -1, np.int32),
+                   source=np.zeros(n, np.int8), candidates=np.zeros(n, np.int32),
+                   after_timing=np.zeros(n, np.int32), after_pruning=np.zeros(n, np.int32),
+                   evaluated=np.zeros(n, np.int32), safe=np.zeros(n, np.int32),
+                   grid_candidates=np.zeros(n, np.int32), w_node=np.zeros((n, 3)))
+
+    def path(self, i: int) -> np.ndarray:
+        return self.path_edges[self.path_offsets[i]:self.path_offsets[i + 1]]
+
+    def reason_text(self, i: int) -> str:
+        return REASONS[int(self.reason[i])]
+
+    def summary(self) -> dict:
+        n = max(self.n, 1)
+        return dict(queries=self.n, found=int(self.found.sum()), dodges=int((self.kind == 1).sum()),
+                    evasions=int((self.kind == 2).sum()), share_found=float(self.found.sum() / n),
+                    grid=int((self.source == 0).sum()), full=int((self.source == 1).sum()))
+
+
+def query_arrays(qs, qidx):
+    """Per-path copies of the per-query anchors (lead, edge, frame, placement, target)."""
+    lead = np.array([q["lead"] for q in qs])[qidx]
+    edge = np.array([q["edge"] for q in qs], np.int32)[qidx]
+    f0 = np.array([q["f0"] for q in qs])[qidx]
+    place = np.array([q["cur_place"] for q in qs]).reshape(-1, 4)[qidx]
+    target = np.array([q["t_align"] for q in qs])[qidx]
+    return lead, edge, f0, place, target
+
+
+def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, out: BatchResult,
+                   rows: np.ndarray):
+    """Stages 3–5 for the candidates of queries ``rows`` (one launch per kernel).
+
+    ``qs`` are the prepared queries of ``rows`` (same order), ``table`` their
+    concatenated candidates and ``qidx`` the position in ``qs`` of each
+    candidate.  Fills ``out[rows]``.
+    """
+    cfg = engine.config
+    a = engine.graph.arrays
+    nq = len(qs)
+    out.candidates[rows] = np.bincount(qidx, minlength=nq)
+    out.t_align[rows] = [q["t_align"] for q in qs]
+    out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
+    out.reason[rows] = NO_PATH
+    if table.n_paths == 0:
+        return
+    col = 1 if cfg.align == "arrival" else 0
+    lead, cur_edge, cur_f0, cur_place, target = query_arrays(qs, qidx)
+    fl0 = a["edge_flags"][cur_edge]
+    lead_up = np.where(fl0 & SPEEDUP_OK, lead, 0.0)
+    lead_down = np.where(fl0 & SLOWDOWN_OK, lead, 0.0)
+    is_dodge = table.dodge_edge >= 0
+    off = np.where(is_dodge, engine._dodge_t[np.maximum(table.dodge_edge, 0), col], np.nan)
+    p, code = TM.solve_p(lead, lead_up, lead_down, table.t_pre, table.s_up, table.s_down, off,
+                         target, cfg.p_min, cfg.p_max, 0.5 / engine.fps)
+    keep = code == 0
+    out.after_timing[rows] = np.bincount(qidx[keep], minlength=nq)
+    has = out.candidates[rows] > 0
+    out.reason[rows[has]] = NO_TIMING
+    if not keep.any():
+        return
+    ki = np.nonzero(keep)[0]
+    table = table.take(ki)
+    qidx, p = qidx[ki], p[ki]
+    lead, cur_edge, cur_f0, cur_place = lead[ki], cur_edge[ki], cur_f0[ki], cur_place[ki]
+    is_dodge = table.dodge_edge >= 0
+    (seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dwin, dplace,
+     end_t) = TM.build_timelines(table.offsets, table.edges, p, engine.dur, a["edge_flags"],
+                                 engine._edge_end, engine.fps, cur_edge, cur_f0, lead, cur_place,
+                                 engine._dodge_t, table.dodge_edge)
+    n = table.n_paths
+    # the attacks of the queries, CSR, in each query's node frame
+    atts = [np.asarray(q["att"], np.float32) for q in qs]
+    att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int32)
+    att32 = np.ascontiguousarray(np.concatenate(atts), np.float32)
+    # stage 4: pruning of dodge paths, one launch
+    Va = np.ones(n)
+    alive = np.ones(n, bool)
+    di = np.nonzero(is_dodge)[0]
+    if di.size:
+        pm = a["edge_mask"][table.dodge_edge[di]].astype(np.int32)
+        pl = np.ascontiguousarray(inv_placement(dplace[di]), np.float32)
+        if cfg.prune == "whole":
+            win = np.tile(np.array([-np.inf, np.inf], np.float32), (di.size, 1))
+        else:
+            win = np.ascontiguousarray(dwin[di], np.float32)
+        cnt = engine.backend.impl.pair_overlap(att32, att_off, engine._mask_body,
+                                               engine._mask_avoid, qidx[di].astype(np.int32),
+                                               pm, pl, win, engine.tables)
+        body = cnt["body"].sum(axis=1)
+        avoid = cnt["avoid"].sum(axis=1)
+        attk = cnt["attack"].sum(axis=1)
+        Va[di] = np.where(attk > 0, 1.0 - avoid / np.maximum(attk, 1), 1.0)
+        if not exhaustive:
+            alive[di[body > 0]] = False
+    out.after_pruning[rows] = np.bincount(qidx[alive], minlength=nq)
+    had = out.after_timing[rows] > 0
+    out.reason[rows[had]] = ALL_PRUNED
+    if not alive.any():
+        return
+    # stage 5: minimum distances of the survivors, one launch
+    ii = np.nonzero(alive)[0]
+    lens = seg_off[ii + 1] - seg_off[ii]
+    sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+    sel = np.repeat(seg_off[ii] - sub_off[:-1], lens) + np.arange(sub_off[-1])
+    md, tmin, _, _ = engine.backend.impl.pair_min_distance(
+        att32, att_off, engine._spheres, engine._frame_off, sub_off,
+        np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),
+        seg_f0[sel].astype(np.float32), seg_rate[sel].astype(np.float32),
+        np.ascontiguousarray(seg_place[sel], np.float32), qidx[ii].astype(np.int32))
+    md = md.astype(np.float64)
+    Vt = (1.0 - p[ii]) ** 2
+    V = cfg.wa * Va[ii] + cfg.wd * md + cfg.wt * Vt
+    safe = md >= cfg.clearance
+    qi = qidx[ii]
+    out.evaluated[rows] = np.bincount(qi, minlength=nq)
+    out.safe[rows] = np.bincount(qi[safe], minlength=nq)
+    had = out.after_pruning[rows] > 0
+    out.reason[rows[had]] = ALL_HIT
+    if not safe.any():
+        return
+    # choice: per query the safe candidate with the smallest V (ties: first)
+    cand = np.nonzero(safe)[0]
+    order = cand[np.lexsort((np.arange(cand.size), V[cand], qi[cand]))]
+    first = np.ones(order.size, bool)
+    first[1:] = qi[order][1:] != qi[order][:-1]
+    best = order[first]                       # index into ii
+    bq = qi[best]
+    r = rows[bq]
+    bk = ii[best]                             # index into table
+    out.found[r] = True
+    out.reason[r] = FOUND
+    out.kind[r] = np.where(table.dodge_edge[bk] >= 0, 1, 2)
+    out.p[r] = p[bk]
+    out.Va[r] = Va[bk]
+    out.Vd[r] = md[best]
+    out.Vt[r] = Vt[best]
+    out.V[r] = V[best]
+    out.min_distance[r] = md[best]
+    out.t_min[r] = tmin[best]
+    out.dodge_edge[r] = table.dodge_edge[bk]
+    out.t_dodge[r] = np.where(table.dodge_edge[bk] >= 0, dwin[bk, col], np.nan)
+    # chosen paths and timelines
+    out.seg.setdefault("chosen", {})
+    for j, (row, k) in enumerate(zip(r, bk)):
+        s0, s1 = seg_off[k], seg_off[k + 1]
+        out.seg["chosen"][int(row)] = dict(
+            path=table.path(int(k)).copy(), edge=seg_edge[s0:s1].copy(), t0=seg_t0[s0:s1].copy(),
+            f0=seg_f0[s0:s1].copy(), rate=seg_rate[s0:s1].copy(), place=seg_place[s0:s1].copy(),
+            end_t=float(end_t[k]))
+
+
+def finish(out: BatchResult) -> BatchResult:
+    """Build the CSR of chosen paths from the per-row records."""
+    ch = out.seg.get("chosen", {})
+    paths = [ch[i]["path"] if i in ch else np.zeros(0, np.int32) for i in range(out.n)]
+    out.path_offsets = np.concatenate([[0], np.cumsum([len(x) for x in paths])]).astype(np.int32)
+    out.path_edges = (np.concatenate(paths) if paths else np.zeros(0)).astype(np.int32)
+    return out

@@ -1,0 +1,69 @@
+"""Batched search equals the one-by-one search (issue 6), on every back end."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dodge.attacks import AttackBatch
+from dodge.backends import available_backends
+from dodge.demo import random_queries
+from dodge.search.engine import Engine
+
+BACKENDS = [n for n in ("numpy", "numba", "opencl") if available_backends().get(n) == ""]
+
+
+@pytest.fixture(scope="module")
+def batch_queries(boxing_graph):
+    return random_queries(boxing_graph, 300, seed=21, distance=(4.0, 8.0), speed=(4.0, 9.0),
+                          radius=0.06)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_batch_equals_single(boxing_graph, batch_queries, backend):
+    states, balls = batch_queries
+    n = 300 if backend != "numpy" else 60
+    states, balls = states[:n], balls[:n]
+    eng = Engine(boxing_graph, backend=backend)
+    out = eng.dodge_batch(states, AttackBatch.from_attacks(balls))
+    assert out.n == n
+    for i, (st, b) in enumerate(zip(states, balls)):
+        r = eng.dodge(st, b)
+        assert r.found == bool(out.found[i]), i
+        assert r.source == ("grid", "full", "exhaustive")[out.source[i]]
+        if r.found:
+            assert np.array_equal(r.path, out.path(i))
+            assert r.V == out.V[i] and r.p == out.p[i]
+            assert r.min_distance == out.min_distance[i]
+        else:
+            assert r.reason == out.reason_text(i)
+    assert out.found.sum() > 0
+
+
+def test_attack_batch_validation_and_io(tmp_path):
+    good = np.zeros((3, 4, 5), np.float32)
+    good[..., 3] = 0.1
+    good[..., 4] = np.arange(4) * 0.1
+    b = AttackBatch(good, [4, 2, 1])
+    assert [len(r) for r in b.rows()] == [4, 2, 1]
+    b.save(tmp_path / "a.npz")
+    b2 = AttackBatch.load(tmp_path / "a.npz")
+    assert np.array_equal(b2.spheres, b.spheres) and np.array_equal(b2.counts, b.counts)
+    bad = good.copy()
+    bad[1, 1, 3] = -1
+    with pytest.raises(ValueError, match=r"attacks\[1\]\[1\]\.r"):
+        AttackBatch(bad, [4, 2, 1])
+    bad = good.copy()
+    bad[2, 0, 0] = np.nan
+    with pytest.raises(ValueError, match=r"attacks\[2\]\[0\]\.x is not finite"):
+        AttackBatch(bad, [4, 2, 1])
+    bad[2, 0, 0] = 0
+    bad[0, 2, 4] = 0.0
+    with pytest.raises(ValueError, match=r"attacks\[0\]\[2\]\.t"):
+        AttackBatch(bad)
+    with pytest.raises(ValueError, match=r"counts\[1\]"):
+        AttackBatch(good, [4, 0, 1])
+    with pytest.raises(ValueError, match="shape"):
+        AttackBatch(np.zeros((3, 5)))
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    with pytest.raises(ValueError, match="junk.npz"):
+        AttackBatch.load(tmp_path / "junk.npz")
