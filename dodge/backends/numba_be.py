@@ -237,65 +237,152 @@ def _pair_overlap(att, att_off, body, avoid, pa, pm, pp, pw, xc, zc, yb, inv_pix
 
 
 @njit(cache=True, parallel=True)
+def _frame_bounds(es, out):
+    """Bounding sphere of each frame's body spheres: ``out (TF, 4)`` float64 centre, radius."""
+    TF = es.shape[0]
+    B = es.shape[1]
+    for f in prange(TF):
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for b in range(B):
+            cx += es[f, b, 0]
+            cy += es[f, b, 1]
+            cz += es[f, b, 2]
+        cx /= max(B, 1)
+        cy /= max(B, 1)
+        cz /= max(B, 1)
+        R = 0.0
+        for b in range(B):
+            d = math.sqrt((es[f, b, 0] - cx) ** 2 + (es[f, b, 1] - cy) ** 2
+                          + (es[f, b, 2] - cz) ** 2) + es[f, b, 3]
+            R = max(R, d)
+        out[f, 0] = cx
+        out[f, 1] = cy
+        out[f, 2] = cz
+        out[f, 3] = R * (1.0 + 1e-6) + 1e-6
+
+
+@njit(cache=True, inline="always")
+def _locate(att, k, slo, shi, st0, se, e_off, sf0, srate):
+    """Segment, frames and weight of attack sphere ``k`` on a pair's timeline."""
+    t = np.float64(att[k, 4])
+    # last segment with seg_t0 <= t (binary search; the first if none)
+    lo = slo + 1
+    hi = shi
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if st0[mid] <= att[k, 4]:
+            lo = mid + 1
+        else:
+            hi = mid
+    j = lo - 1
+    e = se[j]
+    row0 = e_off[e]
+    nf = e_off[e + 1] - row0
+    f = np.float64(sf0[j]) + (t - np.float64(st0[j])) * np.float64(srate[j])
+    f = min(max(f, 0.0), nf - 1.0)
+    i0 = math.floor(f)
+    w = f - i0
+    i1 = min(i0 + 1, nf - 1)
+    return j, row0 + i0, row0 + i1, w
+
+
+@njit(cache=True, inline="always")
+def _lower_bound(att, k, g0, g1, w, pl, bounds):
+    """Exact lower bound of sphere ``k``'s distance to the body (frame bounding spheres)."""
+    c, s, tx, tz = np.float64(pl[0]), np.float64(pl[1]), np.float64(pl[2]), np.float64(pl[3])
+    bx = (1.0 - w) * bounds[g0, 0] + w * bounds[g1, 0]
+    by = (1.0 - w) * bounds[g0, 1] + w * bounds[g1, 1]
+    bz = (1.0 - w) * bounds[g0, 2] + w * bounds[g1, 2]
+    bR = max(bounds[g0, 3], bounds[g1, 3]) + math.sqrt(
+        (bounds[g1, 0] - bounds[g0, 0]) ** 2 + (bounds[g1, 1] - bounds[g0, 1]) ** 2
+        + (bounds[g1, 2] - bounds[g0, 2]) ** 2)
+    BX = c * bx + s * bz + tx
+    BZ = -s * bx + c * bz + tz
+    return (math.sqrt((att[k, 0] - BX) ** 2 + (att[k, 1] - by) ** 2 + (att[k, 2] - BZ) ** 2)
+            - bR - att[k, 3])
+
+
+@njit(cache=True, inline="always")
+def _body_min(att, k, g0, g1, w, pl, es):
+    """``(distance, body sphere)`` of the nearest body sphere to attack sphere ``k``."""
+    c, s, tx, tz = np.float64(pl[0]), np.float64(pl[1]), np.float64(pl[2]), np.float64(pl[3])
+    ax = np.float64(att[k, 0])
+    ay = np.float64(att[k, 1])
+    az = np.float64(att[k, 2])
+    ar = np.float64(att[k, 3])
+    best = np.inf
+    bb = -1
+    for b in range(es.shape[1]):
+        x = (1.0 - w) * es[g0, b, 0] + w * es[g1, b, 0]
+        y = (1.0 - w) * es[g0, b, 1] + w * es[g1, b, 1]
+        z = (1.0 - w) * es[g0, b, 2] + w * es[g1, b, 2]
+        r = (1.0 - w) * es[g0, b, 3] + w * es[g1, b, 3]
+        X = c * x + s * z + tx
+        Z = -s * x + c * z + tz
+        dist = math.sqrt((ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2) - ar - r
+        if dist < best:
+            best = dist
+            bb = b
+    return best, bb
+
+
+@njit(cache=True, parallel=True)
 def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-                       dmin, tmin, bidx, aidx):
+                       dmin, tmin, bidx, aidx, bounds):
+    """Two passes per pair: lower bounds of every attack sphere against the body's
+    bounding sphere, the most promising sphere evaluated first, then only spheres
+    whose bound can still beat (or tie) the best.  Exact: same minimum and the same
+    first-minimum tie rule, in (attack row, body sphere) order, as the reference."""
     P = pa.shape[0]
     B = es.shape[1]
     for p in prange(P):
         a = pa[p]
         slo = s_off[p]
         shi = s_off[p + 1]
+        k0 = att_off[a]
+        n = att_off[a + 1] - k0
         best = np.inf
         bt = np.nan
         bb = -1
         bk = -1
-        for k in range(att_off[a], att_off[a + 1]):
-            if B == 0:
-                break
-            t = np.float64(att[k, 4])
-            # last segment with seg_t0 <= t (binary search; the first if none)
-            lo = slo + 1
-            hi = shi
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if st0[mid] <= att[k, 4]:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            j = lo - 1
-            e = se[j]
-            row0 = e_off[e]
-            nf = e_off[e + 1] - row0
-            f = np.float64(sf0[j]) + (t - np.float64(st0[j])) * np.float64(srate[j])
-            f = min(max(f, 0.0), nf - 1.0)
-            i0 = math.floor(f)
-            w = f - i0
-            i1 = min(i0 + 1, nf - 1)
-            c = np.float64(sp[j, 0])
-            s = np.float64(sp[j, 1])
-            tx = np.float64(sp[j, 2])
-            tz = np.float64(sp[j, 3])
-            ax = np.float64(att[k, 0])
-            ay = np.float64(att[k, 1])
-            az = np.float64(att[k, 2])
-            ar = np.float64(att[k, 3])
-            for b in range(B):
-                x = (1.0 - w) * es[row0 + i0, b, 0] + w * es[row0 + i1, b, 0]
-                y = (1.0 - w) * es[row0 + i0, b, 1] + w * es[row0 + i1, b, 1]
-                z = (1.0 - w) * es[row0 + i0, b, 2] + w * es[row0 + i1, b, 2]
-                r = (1.0 - w) * es[row0 + i0, b, 3] + w * es[row0 + i1, b, 3]
-                X = c * x + s * z + tx
-                Z = -s * x + c * z + tz
-                dist = math.sqrt((ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2) - ar - r
-                if dist < best:
-                    best = dist
-                    bt = t
+        if B > 0 and n > 0:
+            lbs = np.empty(n)
+            kstar = k0
+            for k in range(k0, k0 + n):
+                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate)
+                lbs[k - k0] = _lower_bound(att, k, g0, g1, w, sp[j], bounds)
+                if lbs[k - k0] < lbs[kstar - k0]:
+                    kstar = k
+            j, g0, g1, w = _locate(att, kstar, slo, shi, st0, se, e_off, sf0, srate)
+            best, bb = _body_min(att, kstar, g0, g1, w, sp[j], es)
+            bk = kstar
+            for k in range(k0, k0 + n):
+                if k == kstar or lbs[k - k0] > best + 1e-6:
+                    continue
+                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate)
+                d, b = _body_min(att, k, g0, g1, w, sp[j], es)
+                if d < best or (d == best and k < bk):
+                    best = d
                     bb = b
                     bk = k
+            bt = np.float64(att[bk, 4])
         dmin[p] = best
         tmin[p] = bt
         bidx[p] = bb
         aidx[p] = bk
+
+
+# Serial twins of the parallel kernels (the same Python bodies; ``prange`` runs as
+# ``range``).  Small launches (a single game-loop query) go here: starting the
+# thread pool costs more than the work, and on a loaded machine far more.
+_pair_overlap_serial = njit(cache=True)(_pair_overlap.py_func)
+_pair_min_distance_serial = njit(cache=True)(_pair_min_distance.py_func)
+_rasterise_serial = njit(cache=True)(_rasterise.py_func)
+
+#: launches with fewer pairs (sets) than this run serially
+SERIAL_BELOW = 64
 
 
 class NumbaBackend:
@@ -312,6 +399,17 @@ class NumbaBackend:
 
     def __init__(self, block: int = 32):
         self.block = int(block)
+        self._bounds_cache = (None, None)
+
+    def _bounds(self, es):
+        """Per-frame bounding spheres of ``es``, cached for the last array seen (the graph's)."""
+        key, val = self._bounds_cache
+        k = (id(es), es.shape, es.ctypes.data)
+        if key != k:
+            val = np.empty((es.shape[0], 4), np.float64)
+            _frame_bounds(es, val)
+            self._bounds_cache = (k, val)
+        return val
 
     def describe(self) -> str:
         from numba import get_num_threads
@@ -319,16 +417,18 @@ class NumbaBackend:
 
     def rasterise(self, spheres, set_offsets, placements, tab: MaskTables) -> np.ndarray:
         out = np.zeros((len(placements), tab.n_slabs, tab.words), dtype=np.uint32)
+        fn = _rasterise_serial if len(placements) < SERIAL_BELOW else _rasterise
         with _lock:
-            _rasterise(spheres, set_offsets, placements, tab.xc, tab.zc, tab.yb,
+            fn(spheres, set_offsets, placements, tab.xc, tab.zc, tab.yb,
                        tab.inv_pixel, tab.offset, tab.res, out)
         return out
 
     def pair_overlap(self, att, att_off, body, avoid, pa, pm, pp, pw, tab: MaskTables) -> dict:
         P = len(pa)
         out = {k: np.zeros((P, tab.n_slabs), dtype=np.int32) for k in ("body", "avoid", "attack")}
+        fn = _pair_overlap_serial if P < SERIAL_BELOW else _pair_overlap
         with _lock:
-            _pair_overlap(att, att_off, body, avoid, pa, pm, pp, pw, tab.xc, tab.zc, tab.yb,
+            fn(att, att_off, body, avoid, pa, pm, pp, pw, tab.xc, tab.zc, tab.yb,
                           tab.inv_pixel, tab.offset, tab.res, out["body"], out["avoid"],
                           out["attack"], self.block)
         return out
@@ -339,7 +439,9 @@ class NumbaBackend:
         tmin = np.empty(P, np.float32)
         bidx = np.empty(P, np.int32)
         aidx = np.empty(P, np.int32)
+        fn = _pair_min_distance_serial if P < SERIAL_BELOW else _pair_min_distance
+        bounds = self._bounds(es)
         with _lock:
-            _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-                               dmin, tmin, bidx, aidx)
+            fn(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
+               dmin, tmin, bidx, aidx, bounds)
         return dmin, tmin, bidx, aidx
