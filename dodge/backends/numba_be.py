@@ -377,9 +377,14 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
 # Serial twins of the parallel kernels (the same Python bodies; ``prange`` runs as
 # ``range``).  Small launches (a single game-loop query) go here: starting the
 # thread pool costs more than the work, and on a loaded machine far more.
-_pair_overlap_serial = njit(cache=True)(_pair_overlap.py_func)
-_pair_min_distance_serial = njit(cache=True)(_pair_min_distance.py_func)
-_rasterise_serial = njit(cache=True)(_rasterise.py_func)
+def _serial(f):
+    """The serial twin of a parallel kernel (plain Python under NUMBA_DISABLE_JIT=1)."""
+    return njit(cache=True)(getattr(f, "py_func", f))
+
+
+_pair_overlap_serial = _serial(_pair_overlap)
+_pair_min_distance_serial = _serial(_pair_min_distance)
+_rasterise_serial = _serial(_rasterise)
 
 #: launches with fewer pairs (sets) than this run serially
 SERIAL_BELOW = 64
