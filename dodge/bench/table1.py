@@ -26,8 +26,8 @@ def _run(engine, states, balls):
         r = engine.dodge(st, b)
         src = "grid" if r.source == "grid" else "full"
         c = r.counts
-        rows[src].append((r.stage_ms["total"], c.get("candidates", 0),
-                          c.get("after_pruning", c.get("after_timing", 0)), r.found))
+        rows[src].append((r.stage_ms["total"], c.get("candidates", 0), c.get("after_timing", 0),
+                          c.get("after_pruning", 0), r.found))
     return rows
 
 
@@ -63,27 +63,31 @@ def main(argv=None) -> int:
         cropped.append(b.crop(tgt, 1.5))
     avail = available_backends()
     backends = args.backends or [b for b in ("opencl", "numba", "numpy") if avail.get(b) == ""]
-    settings = [("paper", SearchConfig(align="start", prune="whole", fallback="on_empty")),
-                ("default", SearchConfig())]
+    paper = dict(align="start", prune="whole", fallback="on_empty")
+    settings = [("paper", SearchConfig(**paper)),
+                ("paper, no grid", SearchConfig(use_grid=False, **paper)),
+                ("default", SearchConfig()),
+                ("default, no grid", SearchConfig(use_grid=False))]
     print(f"Table 1 on box-1+2 mirrored ({g.n_nodes} nodes, {g.n_edges} edges); "
           f"{args.n} queries ({args.numpy_n} for numpy)")
-    print(f"{'settings':<8s} {'backend':<8s} {'candidates':<10s} {'queries':>7s} {'ms median':>9s} "
-          f"{'ms p95':>7s} {'before':>7s} {'after':>6s} {'safe':>5s}")
+    print(f"{'settings':<17s} {'backend':<7s} {'source':<10s} {'queries':>7s} {'ms median':>9s} "
+          f"{'ms p95':>7s} {'cands':>6s} {'timed':>6s} {'pruned':>6s} {'safe':>5s}")
     for sname, cfg in settings:
         for be in backends:
             eng = Engine(g, backend=be, config=cfg)
             n = args.numpy_n if be == "numpy" else args.n
             rows = _run(eng, states[:n], cropped[:n])
             for src, label in (("grid", "in grid"), ("full", "not found")):
-                r = np.array(rows[src], dtype=float).reshape(-1, 4)
+                r = np.array(rows[src], dtype=float).reshape(-1, 5)
                 if not len(r):
-                    print(f"{sname:<8s} {be:<8s} {label:<10s} {0:7d}")
                     continue
-                print(f"{sname:<8s} {be:<8s} {label:<10s} {len(r):7d} {np.median(r[:, 0]):9.2f} "
-                      f"{np.percentile(r[:, 0], 95):7.2f} {r[:, 1].mean():7.1f} {r[:, 2].mean():6.1f} "
-                      f"{int(r[:, 3].sum()):5d}")
+                print(f"{sname:<17s} {be:<7s} {label:<10s} {len(r):7d} {np.median(r[:, 0]):9.2f} "
+                      f"{np.percentile(r[:, 0], 95):7.2f} {r[:, 1].mean():6.1f} {r[:, 2].mean():6.1f} "
+                      f"{r[:, 3].mean():6.1f} {int(r[:, 4].sum()):5d}")
     print("paper (Pentium 4 + GeForce FX5700): in grid 14 ms, 5 -> 3 candidates; "
           "not found 225 ms, 100 -> 70 candidates")
+    print("cands: candidates; timed: after retiming (p in bounds); pruned: after slab-mask "
+          "pruning; safe: queries with a collision-free path")
     return 0
 
 
