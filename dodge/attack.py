@@ -133,7 +133,8 @@ class Attack:
 
         ``attack_annotation`` is an attack action of ``motion_set`` (or its
         index among the set's attacks); ``attacker_transform`` ``(x, z, yaw)``
-        places the attacker's clip frame in the world.  Sphere times start
+        places the attacker in the world: its root's ground projection at the
+        range's first frame goes to ``(x, z)``, facing ``yaw`` (yaw 0 faces +Z).  Sphere times start
         at ``t0`` at the range's first frame.
         """
         from . import transform2d as T2
@@ -149,8 +150,13 @@ class Attack:
         idx = [clip.skeleton.index(n) for n in names]
         f0 = int(np.floor(a.start * clip.fps))
         f1 = min(clip.n_frames - 1, int(np.ceil(a.end * clip.fps)))
-        pos = clip.positions()[f0:f1 + 1][:, idx]          # (F, k, 3)
-        pos = T2.apply_points(np.asarray(attacker_transform, np.float64), pos)
+        pos = clip.positions()[f0:f1 + 1][:, idx]          # (F, k, 3), clip world frame
+        # in the attacker's ground frame at the range's first frame (root under the
+        # origin, facing +Z), then placed in the world by attacker_transform
+        from .graph.edges import ground_frames
+        g0 = ground_frames(clip.root_pos[f0:f0 + 1], clip.rotations[f0:f0 + 1, 0])[0]
+        local = T2.apply_points(T2.invert(g0), pos)
+        pos = T2.apply_points(np.asarray(attacker_transform, np.float64), local)
         F, k = pos.shape[:2]
         ts = t0 + np.arange(F) / clip.fps
         rows = np.concatenate([pos.reshape(-1, 3), np.full((F * k, 1), radius),
