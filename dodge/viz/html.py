@@ -125,3 +125,50 @@ def write_animation(path, clip, attack=None, **kw) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+class NotebookAnimation:
+    """An animation that Jupyter shows inline (an ``<iframe srcdoc>``), offline like the file.
+
+    ``html`` is the full document of :func:`animation_html`; ``save(path)``
+    writes it.  No IPython import is needed: Jupyter calls ``_repr_html_``.
+    """
+
+    def __init__(self, html: str, width: int, height: int):
+        self.html = html
+        self.width = int(width)
+        self.height = int(height)
+
+    def _repr_html_(self) -> str:
+        import html as _html
+        return (f'<iframe srcdoc="{_html.escape(self.html, quote=True)}" '
+                f'width="{self.width + 20}" height="{self.height + 90}" '
+                'style="border:1px solid #ccc" sandbox="allow-scripts"></iframe>')
+
+    def save(self, path) -> Path:
+        """Write the document to ``path`` atomically; returns the path."""
+        return _write_text(path, self.html)
+
+    def __repr__(self) -> str:
+        return f"<NotebookAnimation {len(self.html)} bytes of self-contained HTML>"
+
+
+def notebook_animation(clip, attack=None, width=720, height=480, **kw) -> NotebookAnimation:
+    """:func:`animation_html` wrapped for display in a notebook (offline: no CDN, no widget)."""
+    return NotebookAnimation(animation_html(clip, attack, width=width, height=height, **kw),
+                             width, height)
+
+
+def _write_text(path, text: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
