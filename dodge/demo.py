@@ -85,7 +85,6 @@ def random_queries(graph, n, seed, **ball_kw):
 
 
 def run_demo(args) -> int:
-    from .check import capsule_clearance
     from .search.engine import Engine
     from .viz.html import write_animation
     out = Path(args.out)
@@ -110,14 +109,38 @@ def run_demo(args) -> int:
           f"{s['dodges_kept']} dodges kept ({s['dodges_lost']} lost)")
     eng = Engine(g, backend=args.backend)
     print(f"back end: {eng.backend.describe()}")
-    states, balls = random_queries(g, args.n, args.seed, distance=tuple(args.distance),
-                                   speed=tuple(args.speed), radius=args.radius)
     # warm-up (numba compilation, OpenCL build) outside the timings
-    eng.dodge(states[0], balls[0])
-    found = dodges = hits = 0
-    ms = {"grid": [], "full": []}
-    stage = {}
+    st0, b0 = random_queries(g, 1, args.seed)
+    eng.dodge(st0[0], b0[0])
+    sets = [("balls", dict(distance=tuple(args.distance), speed=tuple(args.speed),
+                           radius=args.radius))]
+    if not args.no_slow:
+        sets.append(("slower balls", dict(distance=(5.0, 8.0), speed=(4.0, 7.0), radius=0.06)))
+    hits_total = 0
     last = None
+    for label, kw in sets:
+        states, balls = random_queries(g, args.n, args.seed, **kw)
+        rep = score_queries(eng, states, balls)
+        hits_total += rep["hits"]
+        last = rep["last"] or last
+        print_report(label, kw, rep, len(balls))
+    if last is not None:
+        st, ball, r, clip = last
+        clip.to_bvh(out / "last_dodge.bvh")
+        t_d = r.t_dodge
+        write_animation(out / "last_dodge.html", clip, ball, title="dodge demo",
+                        dodge_window=(t_d - 0.3, t_d + 0.1),
+                        caption=f"path {r.path.tolist()}  p={r.p:.2f}  min distance "
+                                f"{r.min_distance * 100:.1f} cm  V={r.V:.3f}")
+        print(f"\nwrote {out / 'last_dodge.bvh'} and {out / 'last_dodge.html'}")
+    return 0 if hits_total == 0 else 1
+
+
+def score_queries(eng, states, balls) -> dict:
+    """Run the queries; count safe paths, dodges, exact-check hits, times and stage counts."""
+    from .check import capsule_clearance
+    found = dodges = hits = 0
+    ms, stage, last = {}, {}, None
     for st, ball in zip(states, balls):
         r = eng.dodge(st, ball)
         ms.setdefault(r.source or "none", []).append(r.stage_ms["total"])
@@ -128,39 +151,34 @@ def run_demo(args) -> int:
         found += 1
         clip = eng.synthesize(st, r)
         d, _ = capsule_clearance(clip, ball)
-        if d < 0:
-            hits += 1
+        hits += d < 0
         if r.kind == "dodge":
             dodges += 1
             last = (st, ball, r, clip)
-    n = len(balls)
     ex = [eng.dodge(st, ball, exhaustive=True) for st, ball in zip(states, balls)]
-    ex_found = sum(r.found for r in ex)
-    ex_dodges = sum(r.kind == "dodge" for r in ex)
     arrival = np.array([eng.prepare(st, b)["t_align"] for st, b in zip(states, balls)])
-    print(f"\n{n} balls (arrival {np.percentile(arrival, 10):.2f}-{np.percentile(arrival, 90):.2f} s, "
-          f"10th-90th percentile): safe {found} ({100 * found / n:.1f}%), of which dodges {dodges}, "
-          f"evasions {found - dodges}")
-    print(f"  hits among returned paths (exact capsule check): {hits}")
-    print(f"  exhaustive search over every path within the horizon: safe {ex_found} "
-          f"({100 * ex_found / n:.1f}%), dodges {ex_dodges} -- the default search finds "
-          f"{100 * found / max(ex_found, 1):.0f}% of what is possible")
-    for src, v in ms.items():
+    return dict(found=found, dodges=dodges, hits=int(hits), ms=ms, stage=stage, last=last,
+                ex_found=sum(r.found for r in ex), ex_dodges=sum(r.kind == "dodge" for r in ex),
+                arrival=arrival)
+
+
+def print_report(label, kw, rep, n) -> None:
+    arr = rep["arrival"]
+    print(f"\n{n} {label} ({kw['distance'][0]:g}-{kw['distance'][1]:g} m away, "
+          f"{kw['speed'][0]:g}-{kw['speed'][1]:g} m/s, radius {kw['radius']:g} m; arrival "
+          f"{np.percentile(arr, 10):.2f}-{np.percentile(arr, 90):.2f} s, 10th-90th percentile)")
+    print(f"  safe {rep['found']} ({100 * rep['found'] / n:.1f}%): dodges {rep['dodges']}, "
+          f"evasions {rep['found'] - rep['dodges']}")
+    print(f"  hits among returned paths (exact capsule check): {rep['hits']}")
+    print(f"  exhaustive search over every path within the horizon: safe {rep['ex_found']}, "
+          f"dodges {rep['ex_dodges']} (the default search finds "
+          f"{100 * rep['found'] / max(rep['ex_found'], 1):.0f}% of what is possible)")
+    for src, v in rep["ms"].items():
         if v:
             print(f"  {src:<5s} {len(v):4d} queries  median {np.median(v):7.2f} ms  "
                   f"p95 {np.percentile(v, 95):7.2f} ms")
     print("  mean candidates per stage: " + ", ".join(
-        f"{k} {np.mean(v):.1f}" for k, v in stage.items() if k != "truncated"))
-    if last is not None:
-        st, ball, r, clip = last
-        clip.to_bvh(out / "last_dodge.bvh")
-        t_d = r.t_dodge
-        write_animation(out / "last_dodge.html", clip, ball, title="dodge demo",
-                        dodge_window=(t_d - 0.3, t_d + 0.1),
-                        caption=f"path {r.path.tolist()}  p={r.p:.2f}  min distance "
-                                f"{r.min_distance * 100:.1f} cm  V={r.V:.3f}")
-        print(f"wrote {out / 'last_dodge.bvh'} and {out / 'last_dodge.html'}")
-    return 0 if hits == 0 else 1
+        f"{k} {np.mean(v):.1f}" for k, v in rep["stage"].items() if k != "truncated"))
 
 
 def add_parser(sub):
@@ -175,6 +193,8 @@ def add_parser(sub):
     p.add_argument("--speed", type=float, nargs=2, default=(6.0, 12.0), metavar=("MIN", "MAX"),
                    help="ball speed range, m/s (default 6 12)")
     p.add_argument("--radius", type=float, default=0.1, help="ball radius, m (default 0.1)")
+    p.add_argument("--no-slow", action="store_true",
+                   help="skip the second set of slower balls (5-8 m, 4-7 m/s, radius 6 cm)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto", help="numpy, numba, opencl or auto")
     p.add_argument("--out", default="dodge-demo", help="output folder (default ./dodge-demo)")
