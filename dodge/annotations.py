@@ -492,7 +492,7 @@ def _read(source, name):
                         f"{type(source).__name__}")
     src = name or str(source)
     try:
-        text = Path(source).read_bytes().decode("utf-8")
+        text = Path(source).read_bytes().decode("utf-8-sig")   # a UTF-8 BOM is allowed
     except OSError as e:
         raise AnnotationError(f"{src}: cannot read: {e.strerror or e}") from None
     except UnicodeDecodeError as e:
@@ -504,10 +504,20 @@ def _read(source, name):
                               f"{e.msg}") from None
     except ValueError as e:
         raise AnnotationError(f"{src}: invalid JSON: {e}") from None
+    except RecursionError:
+        raise AnnotationError(f"{src}: invalid JSON: nested too deeply") from None
 
 
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _fits_float(x) -> bool:
+    try:
+        float(x)
+    except OverflowError:   # an integer with hundreds of digits
+        return False
+    return True
 
 
 def _parse_entry(e, clip: str, kind: str, index: int, problems: list):
@@ -526,6 +536,8 @@ def _parse_entry(e, clip: str, kind: str, index: int, problems: list):
     for k in ("start", "end"):
         if k in e and not _is_number(e[k]):
             problems.append(f"{label}: {k} must be a number of seconds, got {e[k]!r}")
+        elif k in e and not _fits_float(e[k]):
+            problems.append(f"{label}: {k} is too large ({len(str(e[k]))} digits)")
     if "kind" in e and not (isinstance(e["kind"], str) and e["kind"].strip()):
         problems.append(f"{label}: kind must be a non-empty string, got {e['kind']!r}")
     joints = e.get("joints", [])

@@ -1,8 +1,12 @@
 """Attack sets for experiments and batches (balls at random, sweeps, punches).
 
 DESIGN.md §4 and the paper's experiment (§6): balls thrown from a few metres
-away at the character.  Every function returns a list of
-:class:`~dodge.Attack` in the world frame.
+away at the character.  :func:`random_balls` and :func:`punches` return a
+list of :class:`~dodge.Attack` in the world frame; :func:`sweep` returns a
+:class:`Sweep` (an :class:`AttackBatch`, one padded array, for the large
+systematic sets of ``dodge score`` and ``dodge coverage``, issue 6).
+Attacks aimed at "the character" assume it stands at ``centre`` facing +Z,
+which is how :func:`dodge.score.idle_states` places it.
 """
 from __future__ import annotations
 
@@ -144,3 +148,182 @@ class AttackBatch:
             return cls(sph, cnt, name=str(path))
         except ValueError as e:
             raise ValueError(str(e)) from None
+
+
+# --------------------------------------------------------------------------- sweeps
+class Sweep(AttackBatch):
+    """An :class:`AttackBatch` of a systematic sweep, with each attack's parameters.
+
+    Made by :func:`sweep`.  Extra attributes (``N`` attacks; A azimuths, H
+    heights, S speeds, ``N = A·H·S``; row ``i = (ia·H + ih)·S + iv``):
+
+    azimuth, height, speed : (N,) float32 -- radians (0 = from the front, +Z;
+        π/2 = from the +X side), metres above the ground, metres per second
+    axes : dict of ``"azimuth" (A,)``, ``"height" (H,)``, ``"speed" (S,)`` float32
+    index : (N, 3) int32 -- ``(ia, ih, iv)`` of each attack
+
+    Saved with :meth:`save` as a ``dodge-attacks/1`` file with the extra
+    ``sweep_*`` fields, so :meth:`AttackBatch.load` reads it as a plain batch
+    and :meth:`Sweep.load` with its parameters.
+    """
+
+    def __init__(self, spheres, counts, axes, name: str = "sweep"):
+        super().__init__(spheres, counts, name=name)
+        ax = {k: np.asarray(axes[k], np.float32).reshape(-1) for k in ("azimuth", "height", "speed")}
+        A, H, S = (ax[k].size for k in ("azimuth", "height", "speed"))
+        if A * H * S != len(self):
+            raise ValueError(f"{name}: {len(self)} attacks but the axes give {A}·{H}·{S} = "
+                             f"{A * H * S}")
+        ia, ih, iv = np.meshgrid(np.arange(A), np.arange(H), np.arange(S), indexing="ij")
+        self.index = np.stack([ia.ravel(), ih.ravel(), iv.ravel()], axis=1).astype(np.int32)
+        self.axes = ax
+        self.azimuth = ax["azimuth"][self.index[:, 0]]
+        self.height = ax["height"][self.index[:, 1]]
+        self.speed = ax["speed"][self.index[:, 2]]
+
+    @property
+    def shape(self) -> tuple:
+        """``(A, H, S)``: the sizes of the azimuth, height and speed axes."""
+        return tuple(self.axes[k].size for k in ("azimuth", "height", "speed"))
+
+    def save(self, path) -> None:
+        """Write ``.npz`` atomically: the batch fields plus ``sweep_azimuth/height/speed``."""
+        import os
+        import tempfile
+        from pathlib import Path
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
+        os.close(fd)
+        try:
+            np.savez(tmp, spheres=self.spheres, counts=self.counts,
+                     format=np.array("dodge-attacks/1"), sweep_azimuth=self.axes["azimuth"],
+                     sweep_height=self.axes["height"], sweep_speed=self.axes["speed"])
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path) -> "Sweep":
+        """Read a sweep written by :meth:`save` (errors name the file and the field)."""
+        b = AttackBatch.load(path)
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ("sweep_azimuth", "sweep_height", "sweep_speed") if k not in z]
+            if missing:
+                raise ValueError(f"{path}: not a sweep (missing field {missing[0]!r})")
+            axes = {k: z["sweep_" + k] for k in ("azimuth", "height", "speed")}
+        for k, v in axes.items():
+            if v.ndim != 1 or not np.issubdtype(v.dtype, np.number) or not np.isfinite(v).all():
+                raise ValueError(f"{path}: field 'sweep_{k}' must be a finite 1-D numeric array")
+        return cls(b.spheres, b.counts, axes, name=str(path))
+
+
+def is_sweep_file(path) -> bool:
+    """Whether the attack file ``path`` holds a :class:`Sweep`'s parameters."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return "sweep_azimuth" in z
+    except Exception:
+        return False
+
+
+def sweep(azimuths, heights, speeds, distance=4.0, radius=0.1, fps=60, centre=(0.0, 0.0),
+          past=0.5) -> Sweep:
+    """Balls from every (azimuth, height, speed): systematic coverage of a motion set.
+
+    Each ball starts ``distance`` m from ``centre`` (world ``(x, z)``, where the
+    character stands facing +Z) at azimuth ``az`` (radians; 0 in front, π/2
+    on the +X side) and height ``h`` m, and flies level at ``speed`` m/s
+    through the point ``(centre, h)``; sampled at ``fps`` from t = 0 until
+    ``past`` metres beyond it, like :meth:`Attack.ball` (the rows are the same
+    numbers).  Built as one padded array, no Python object per attack.
+
+    Parameters
+    ----------
+    azimuths : (A,) radians; heights : (H,) metres; speeds : (S,) m/s
+    distance, radius : metres; fps : samples per second; past : metres
+
+    Returns
+    -------
+    Sweep -- ``N = A·H·S`` attacks, row ``(ia·H + ih)·S + iv``.
+    """
+    az = np.asarray(azimuths, np.float64).reshape(-1)
+    hs = np.asarray(heights, np.float64).reshape(-1)
+    vs = np.asarray(speeds, np.float64).reshape(-1)
+    for nm, v in (("azimuths", az), ("heights", hs), ("speeds", vs)):
+        if v.size == 0:
+            raise ValueError(f"sweep: {nm} is empty")
+        if not np.isfinite(v).all():
+            raise ValueError(f"sweep: {nm}[{int(np.argmax(~np.isfinite(v)))}] is not finite")
+    for nm, v in (("speeds", vs), ("heights", hs)):
+        bad = np.nonzero(v <= 0)[0]
+        if bad.size:
+            raise ValueError(f"sweep: {nm}[{bad[0]}] = {v[bad[0]]} must be > 0")
+    for nm, v in (("distance", distance), ("radius", radius), ("fps", fps)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"sweep: {nm} must be > 0, got {v}")
+    if not (np.isfinite(past) and past >= 0):
+        raise ValueError(f"sweep: past must be >= 0 m, got {past}")
+    cx, cz = (float(c) for c in np.asarray(centre, np.float64).reshape(2))
+    d = float(distance)
+    # samples per speed: the same arange as Attack.ball
+    ts = [np.arange(0.0, (d + past) / v + 1e-9, 1.0 / fps) for v in vs]
+    K = max(len(t) for t in ts)
+    A, H, S = az.size, hs.size, vs.size
+    out = np.zeros((A, H, S, K, 5), np.float32)
+    cnt = np.zeros((A, H, S), np.int32)
+    o = np.stack(np.broadcast_arrays(cx + d * np.sin(az)[:, None], hs[None, :],
+                                     cz + d * np.cos(az)[:, None]), axis=-1)    # (A, H, 3)
+    tg = np.stack(np.broadcast_arrays(np.full((A, H), cx), hs[None, :], np.full((A, H), cz)),
+                  axis=-1)
+    dd = tg - o
+    dist = np.linalg.norm(dd, axis=-1, keepdims=True)                          # (A, H, 1)
+    for iv, (v, t) in enumerate(zip(vs, ts)):
+        t_hit = dist / v
+        pos = o[:, :, None, :] + t[None, None, :, None] * (dd / t_hit)[:, :, None, :]
+        k = len(t)
+        out[:, :, iv, :k, :3] = pos
+        out[:, :, iv, :k, 3] = radius
+        out[:, :, iv, :k, 4] = t
+        cnt[:, :, iv] = k
+    return Sweep(out.reshape(A * H * S, K, 5), cnt.reshape(-1),
+                 dict(azimuth=az, height=hs, speed=vs))
+
+
+# --------------------------------------------------------------------------- punches
+def punches(motion_set, distance=0.75, t0=0.3, radius=0.06, joints=None, subtypes=None,
+            centre=(0.0, 0.0)) -> list:
+    """Real punches from the annotated attack clips, thrown at a defender at ``centre``.
+
+    For every attack annotation of ``motion_set`` (those whose ``subtype`` is
+    in ``subtypes``, when given), the attacker's clip is placed so that at
+    the range's first frame its root stands ``distance`` m in front of the
+    defender (world ``(centre.x, centre.z + distance)``) facing it (-Z); the
+    striking joints' spheres (``radius`` m) over the range then make an
+    :meth:`Attack.from_clip` whose first sphere time is ``t0`` s.
+
+    Returns a list of :class:`Attack` (world frame, metres, seconds).
+    """
+    from . import transform2d as T2
+    from .graph.edges import ground_frames
+    if not (np.isfinite(distance) and distance > 0):
+        raise ValueError(f"punches: distance must be > 0 m, got {distance}")
+    if not (np.isfinite(t0) and t0 >= 0):
+        raise ValueError(f"punches: t0 must be >= 0 s, got {t0}")
+    cx, cz = (float(c) for c in np.asarray(centre, np.float64).reshape(2))
+    want = np.array([cx, cz + float(distance), np.pi])
+    out = []
+    for a in motion_set.actions("attack"):
+        if subtypes is not None and a.subtype not in subtypes:
+            continue
+        clip = motion_set.clip(a.clip)
+        f0 = int(np.floor(a.start * clip.fps))
+        g = ground_frames(clip.root_pos[f0:f0 + 1], clip.rotations[f0:f0 + 1, 0])[0]
+        place = T2.compose(want, T2.invert(g))
+        out.append(Attack.from_clip(motion_set, a, attacker_transform=place, radius=radius,
+                                    t0=t0, joints=joints))
+    if not out:
+        raise ValueError("punches: the motion set has no attack annotations"
+                         + (f" of subtypes {sorted(subtypes)}" if subtypes is not None else ""))
+    return out

@@ -59,6 +59,8 @@ class RawJoint:
     channels: list | None = None  # [(axis 'X'|'Y'|'Z', kind 'p'|'r'), ...] in file order
     end_site: tuple | None = None
     has_children: bool = False
+    offset_line: int = 0    # line of the OFFSET statement
+    end_line: int = 0       # line of the End Site's OFFSET
 
 
 @dataclass
@@ -73,6 +75,7 @@ class RawBVH:
     frame_time: float
     values: np.ndarray
     motion_line: int = 0
+    data_line: int = 0      # first line after 'Frame Time:' (rows may be preceded by blanks)
 
 
 class _Tokens:
@@ -176,6 +179,7 @@ def _parse_end_site(tk: _Tokens, j: RawJoint, ln: int) -> None:
             raise tk.err(f"unexpected {t!r} in the End Site of {j.name!r} (only one OFFSET "
                          "allowed)", ln3)
         offset = _number_list(tk, tk.rest_of_line(ln3), f"End Site OFFSET of {j.name!r}", ln3)
+        j.end_line = ln3
     if offset is None:
         raise tk.err(f"End Site of {j.name!r} has no OFFSET", ln3)
     j.end_site = offset
@@ -226,6 +230,7 @@ def parse_hierarchy(text: str, path, eof_line: int, motion_line: int | None) -> 
             if j.has_children:
                 raise tk.err(f"OFFSET of {j.name!r} comes after its children", ln)
             j.offset = _number_list(tk, tk.rest_of_line(ln), f"OFFSET of {j.name!r}", ln)
+            j.offset_line = ln
         elif kw == "CHANNELS":
             if j.channels is not None:
                 raise tk.err(f"joint {j.name!r} has a second CHANNELS line", ln)
@@ -316,7 +321,7 @@ def parse(text: str, path) -> RawBVH:
         raise BVHError(f"Frame Time must be a positive number of seconds, got {ft!r}", path,
                        ft_line)
     values = _read_rows(lines[k:], motion_line + k, n_frames, n_chan, path, eof)
-    return RawBVH(joints, frame_time, values, motion_line)
+    return RawBVH(joints, frame_time, values, motion_line, motion_line + k)
 
 
 def _read_rows(lines: list, first_line: int, n_frames: int, n_chan: int, path,

@@ -21,13 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BVHError
 from . import quat as Q
 from ._bvh_parse import decode, parse
 from .skeleton import Clip, Skeleton
 
-__all__ = ["load_bvh", "parse_bvh_text", "write_bvh"]
+__all__ = ["MAX_LENGTH", "load_bvh", "parse_bvh_text", "write_bvh"]
 
 _AX = {"X": 0, "Y": 1, "Z": 2}
+
+#: Largest |length| (metres, after ``scale``) of an OFFSET, End Site or position
+#: channel: keeps the float32 clip, and forward kinematics over the deepest
+#: allowed hierarchy, finite.
+MAX_LENGTH = 1.0e9
 
 
 def _round_fps(frame_time: float) -> float:
@@ -52,6 +58,40 @@ def _partial_rotation(angles: np.ndarray, order: str) -> np.ndarray:
     return q
 
 
+def _row_line(text: str, data_line: int, frame: int) -> int:
+    """File line of motion row ``frame`` (blank lines skipped, as the reader does)."""
+    lines = text.split("\n")
+    n = -1
+    for i in range(data_line - 1, len(lines)):
+        if lines[i].strip():
+            n += 1
+            if n == frame:
+                return i + 1
+    return data_line
+
+
+def _check_lengths(raw, scale: float, path, text: str) -> None:
+    """BVHError (file, line) for a length beyond ±MAX_LENGTH metres after ``scale``."""
+    limit = MAX_LENGTH / scale
+    why = f"beyond ±{MAX_LENGTH:g} m after scale {scale:g}"
+    for j in raw.joints:
+        for what, v, ln in (("OFFSET", j.offset, j.offset_line),
+                            ("End Site OFFSET", j.end_site, j.end_line)):
+            if v is not None and max(abs(x) for x in v) > limit:
+                raise BVHError(f"{what} of {j.name!r} ({max(v, key=abs):g}) is {why}", path, ln)
+    cols, col = [], 0
+    for j in raw.joints:
+        cols += [(col + i, j.name, a) for i, (a, k) in enumerate(j.channels) if k == "p"]
+        col += len(j.channels)
+    if cols:
+        big = np.abs(raw.values[:, [c for c, _, _ in cols]]) > limit
+        if big.any():
+            f, i = (int(x) for x in np.argwhere(big)[0])
+            c, name, a = cols[i]
+            raise BVHError(f"frame {f}: {a}position of {name!r} ({raw.values[f, c]:g}) is {why}",
+                           path, _row_line(text, raw.data_line, f))
+
+
 def parse_bvh_text(text: str, scale: float = 1.0, name: str = "clip", path=None) -> Clip:
     """Build a :class:`Clip` from BVH text (``path`` only names the file in errors).
 
@@ -61,6 +101,7 @@ def parse_bvh_text(text: str, scale: float = 1.0, name: str = "clip", path=None)
     if "\r" in text:
         text = text.replace("\r\n", "\n").replace("\r", "\n")
     raw = parse(text, path)
+    _check_lengths(raw, scale, path, text)
     joints, vals = raw.joints, raw.values
     F, J = vals.shape[0], len(joints)
     offsets = np.array([j.offset for j in joints], np.float64) * scale
@@ -132,7 +173,9 @@ def load_bvh(path, scale: float = 1.0, name: str | None = None) -> Clip:
     Raises
     ------
     dodge.errors.BVHError
-        Any malformed content, with the file and 1-based line.
+        Any malformed content, with the file and 1-based line; also a length
+        (OFFSET, End Site, position channel) beyond :data:`MAX_LENGTH` metres
+        after ``scale``.
     OSError
         The file cannot be read.
     """

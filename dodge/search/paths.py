@@ -68,10 +68,10 @@ class PathTable:
     def take(self, idx) -> "PathTable":
         idx = np.asarray(idx, np.int64)
         lens = np.diff(self.offsets)[idx]
-        edges = (np.concatenate([self.path(k) for k in idx]) if idx.size
-                 else np.zeros(0, np.int32))
-        return PathTable(np.concatenate([[0], np.cumsum(lens)]).astype(np.int32),
-                         edges.astype(np.int32), self.start_node[idx], self.dodge_edge[idx],
+        offs = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+        src = np.repeat(self.offsets[idx].astype(np.int64) - offs[:-1], lens) + np.arange(offs[-1])
+        edges = self.edges[src]
+        return PathTable(offs.astype(np.int32), edges.astype(np.int32), self.start_node[idx], self.dodge_edge[idx],
                          self.t_pre[idx], self.s_up[idx], self.s_down[idx], self.prefix[idx],
                          self.total[idx], self.truncated)
 
