@@ -101,7 +101,7 @@ class AttackBatch:
         return Attack(self.spheres[i, :self.counts[i]])
 
     @classmethod
-    def from_attacks(cls, attacks) -> "AttackBatch":
+    def from_attacks(cls, attacks) -> AttackBatch:
         rows = [a.spheres if isinstance(a, Attack) else np.asarray(a, np.float32) for a in attacks]
         if not rows:
             raise ValueError("AttackBatch.from_attacks: no attacks")
@@ -129,7 +129,7 @@ class AttackBatch:
             raise
 
     @classmethod
-    def load(cls, path) -> "AttackBatch":
+    def load(cls, path) -> AttackBatch:
         """Read a file written by :meth:`save`; errors name the file and the field."""
         import zipfile
         try:
@@ -205,7 +205,7 @@ class Sweep(AttackBatch):
             raise
 
     @classmethod
-    def load(cls, path) -> "Sweep":
+    def load(cls, path) -> Sweep:
         """Read a sweep written by :meth:`save` (errors name the file and the field)."""
         b = AttackBatch.load(path)
         with np.load(path, allow_pickle=False) as z:
@@ -221,10 +221,11 @@ class Sweep(AttackBatch):
 
 def is_sweep_file(path) -> bool:
     """Whether the attack file ``path`` holds a :class:`Sweep`'s parameters."""
+    import zipfile
     try:
         with np.load(path, allow_pickle=False) as z:
             return "sweep_azimuth" in z
-    except Exception:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, AttributeError):
         return False
 
 

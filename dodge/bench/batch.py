@@ -1,0 +1,178 @@
+"""``dodge bench batch``: attacks scored per second in batches (issue 6, DESIGN.md §6).
+
+In one run, on the real boxing graph (box-1 + box-2 mirrored, retargeted
+onto box-1; or ``--graph FILE``) with seeded balls aimed at the head or chest
+of the character idling (5–8 m away, 4–7 m/s, radius 6 cm, like
+``tests/test_batch.py``): for each back end, attacks per second of
+:meth:`Engine.dodge_batch` at batch sizes 1, 10, 100, 1,000 and 10,000 next
+to a Python loop over :meth:`Engine.dodge`; the sizes up to ``--n-small``
+run over the same first ``--n-small`` queries (so they compare like with
+like), larger sizes over the first ``size`` queries.  Then the throughput of
+:func:`dodge.distributed.dodge_batch` on a ``LocalCluster`` with 1 and 2
+worker processes (one thread each), cluster start and worker warm-up
+excluded, and a check that its result equals the local one.  ``--profile``
+adds the stage times of one 1,000-query batch and a cProfile of it.
+Issue 6's goal: 10,000 attacks/s with the grid on a 2-core machine and at
+least 20× the loop.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+
+def _graph(args):
+    from ..demo import graph_for
+    from ..graph.io import load_graph
+    if args.graph:
+        return load_graph(args.graph), args.graph
+    from ..motionset import load_motion_set
+    from .build import _mocap
+    box = _mocap(args.mocap) / "cmu-boxing"
+    files = [box / "box-1.bvh", box / "box-2.bvh"]
+
+    def factory():
+        return load_motion_set(files, annotations=box / "annotations.json", scale=0.01,
+                               mirror=True, retarget_to="box-1")
+    key = dict(files=[str(f.resolve()) for f in files], ann="annotations.json", scale=0.01,
+               mirror=True, bench="batch")
+    return graph_for(factory, key, progress=False), None
+
+
+def _rate(engine, states, attacks, size, n):
+    """Attacks per second of batches of ``size`` over the first ``n`` queries."""
+    from ..attacks import AttackBatch
+    ab = AttackBatch.from_attacks(attacks[:n])
+    t0 = time.perf_counter()
+    for a in range(0, n, size):
+        b = min(a + size, n)
+        engine.dodge_batch(states[a:b], AttackBatch(ab.spheres[a:b], ab.counts[a:b]))
+    return n / (time.perf_counter() - t0)
+
+
+def _loop(engine, states, attacks, n):
+    t0 = time.perf_counter()
+    for st, b in zip(states[:n], attacks[:n]):
+        engine.dodge(st, b)
+    return n / (time.perf_counter() - t0)
+
+
+def _profile(engine, states, attacks, n):
+    import cProfile
+    import io
+    import pstats
+    ms = {}
+    t0 = time.perf_counter()
+    out = engine.dodge_batch(states[:n], attacks[:n], _ms=ms)
+    dt = time.perf_counter() - t0
+    print(f"\nstages of one batch of {n} ({engine.backend.name}): total {dt * 1e3:.0f} ms = "
+          + ", ".join(f"{k} {v:.0f} ms" for k, v in ms.items())
+          + f"; candidates {int(out.candidates.sum())} (grid {int(out.grid_candidates.sum())} "
+          f"before fallback), evaluated {int(out.evaluated.sum())}; sources: "
+          f"grid {int((out.source == 0).sum())}, full {int((out.source == 1).sum())}")
+    pr = cProfile.Profile()
+    pr.enable()
+    engine.dodge_batch(states[:n], attacks[:n])
+    pr.disable()
+    s = io.StringIO()
+    pstats.Stats(pr, stream=s).sort_stats("tottime").print_stats(12)
+    print("\n".join(ln for ln in s.getvalue().splitlines() if ln.strip())[:4000])
+
+
+def _cluster(path, states, attacks, workers, n, chunk, backend, local):
+    from dask.distributed import Client, LocalCluster
+
+    from ..distributed import dodge_batch, results_equal, warm_up
+    rows = []
+    for w in workers:
+        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cl, Client(cl) as client:
+            warm_up(client, path, backend)
+            t0 = time.perf_counter()
+            r = dodge_batch(client, path, states[:n], attacks[:n], chunk_size=chunk,
+                            backend=backend)
+            dt = time.perf_counter() - t0
+            same = results_equal(r, local)
+            rows.append((w, n / dt, same))
+            print(f"LocalCluster {w} worker(s) x 1 thread, {backend}: {n} attacks in {dt:.2f} s = "
+                  f"{n / dt:,.0f} attacks/s (chunks of {chunk}); equals local: {same}", flush=True)
+    return rows
+
+
+def main(argv=None) -> int:
+    from ..backends import available_backends
+    from ..demo import random_queries
+    from ..search.engine import Engine
+
+    ap = argparse.ArgumentParser(prog="dodge bench batch", description=__doc__.splitlines()[0])
+    ap.add_argument("--graph", default=None, help="graph file (default: the real boxing graph)")
+    ap.add_argument("--mocap", default=None, help="the shared mocap folder")
+    ap.add_argument("--backends", nargs="+", default=None)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 100, 1000, 10000])
+    ap.add_argument("--n-small", type=int, default=1000,
+                    help="queries that every size up to this one runs over (default 1000)")
+    ap.add_argument("--loop", type=int, default=300, help="queries of the Python loop (300)")
+    ap.add_argument("--numpy-max", type=int, default=1000,
+                    help="largest batch for the (slow, reference) numpy back end")
+    ap.add_argument("--numpy-n", type=int, default=200,
+                    help="queries that the numpy sizes and loop run over (default 200)")
+    ap.add_argument("--workers", type=int, nargs="*", default=[1, 2],
+                    help="LocalCluster sizes (none: skip)")
+    ap.add_argument("--cluster-n", type=int, default=4000, help="attacks per cluster run")
+    ap.add_argument("--chunk-size", type=int, default=500, help="queries per cluster task")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--profile", action="store_true", help="stage times and cProfile of 1,000")
+    args = ap.parse_args(argv)
+
+    g, path = _graph(args)
+    n_all = max(max(args.sizes), args.n_small, args.loop, args.cluster_n if args.workers else 0)
+    t0 = time.perf_counter()
+    states, balls = random_queries(g, n_all, seed=args.seed, distance=(5.0, 8.0),
+                                   speed=(4.0, 7.0), radius=0.06)
+    print(f"graph: {g.n_nodes} nodes, {g.n_edges} edges; {n_all} queries made in "
+          f"{time.perf_counter() - t0:.1f} s; {os.cpu_count()} CPUs")
+    avail = available_backends()
+    backends = args.backends or [b for b in ("numba", "opencl", "numpy") if avail.get(b) == ""]
+    print(f"\n{'back end':<8s} {'batch size':>10s} {'queries':>8s} {'attacks/s':>10s} "
+          f"{'x loop':>7s}")
+    best = {}
+    for be in backends:
+        eng = Engine(g, backend=be)
+        small = args.numpy_n if be == "numpy" else args.n_small
+        nloop = min(args.loop, small)
+        loop = _loop(eng, states, balls, nloop)
+        print(f"{be:<8s} {'loop':>10s} {nloop:8d} {loop:10,.0f} {1.0:7.1f}", flush=True)
+        for size in args.sizes:
+            if be == "numpy" and size > args.numpy_max:
+                print(f"{be:<8s} {size:10,d}  skipped (--numpy-max {args.numpy_max})")
+                continue
+            n = max(size, small)
+            rate = _rate(eng, states, balls, size, n)
+            best[be] = max(best.get(be, 0.0), rate)
+            print(f"{be:<8s} {size:10,d} {n:8d} {rate:10,.0f} {rate / loop:7.1f}", flush=True)
+        if args.profile and be == backends[0]:
+            _profile(eng, states, balls, min(1000, n_all))
+    if args.workers:
+        be = "numba" if "numba" in backends else backends[0]
+        n = args.cluster_n
+        eng = Engine(g, backend=be)
+        t0 = time.perf_counter()
+        local = eng.dodge_batch(states[:n], balls[:n])
+        print(f"\nlocal, one process, {be}: {n / (time.perf_counter() - t0):,.0f} attacks/s")
+        tmp = None
+        if path is None:
+            fd, tmp = tempfile.mkstemp(suffix=".dodge")
+            os.close(fd)
+            g.save(tmp)
+            path = tmp
+        try:
+            _cluster(path, states, balls, args.workers, n, args.chunk_size, be, local)
+        finally:
+            if tmp:
+                os.unlink(tmp)
+    goal = max(best.values()) if best else 0.0
+    print(f"\nbest batch throughput {goal:,.0f} attacks/s (issue 6 goal: 10,000 with the grid, "
+          f">= 20x the loop)")
+    return 0

@@ -1,0 +1,255 @@
+"""Batched search on a Dask cluster: split, run on the workers, merge (issue 6).
+
+DESIGN.md §1 (batch jobs that score millions of attacks) and STYLE.md habit 7:
+the distributed layer is thin.  :func:`dodge_batch` cuts the queries into
+chunks, runs :meth:`dodge.Engine.dodge_batch` (the single-machine function)
+on each chunk on a ``dask.distributed`` worker and concatenates the
+chunks in order, so the result equals the local one.
+
+Each worker process loads the graph file once and keeps its own
+:class:`~dodge.Engine` (with its OpenCL context or numba kernels) in a
+module-level cache, created lazily on the first chunk and never pickled;
+only file paths, small arrays and the packed results travel.  The worker
+limits numba to one thread and PoCL to one compute thread, so one Dask
+worker process with one thread uses one core (start workers with
+``--nthreads 1``; see ``docs/batch.md``).
+
+Results travel as :func:`pack` dicts of arrays (the same layout as the
+``dodge-results/1`` file of :mod:`dodge.score`); :func:`merge` concatenates
+:class:`BatchResult` s.  Dask is imported only inside the functions that
+need a client.
+"""
+from __future__ import annotations
+
+import os
+import threading
+
+import numpy as np
+
+from .search.batch import BatchResult
+
+__all__ = ["ClusterRunner", "dodge_batch", "merge", "pack", "results_equal", "unpack", "warm_up"]
+
+RESULT_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
+                 "t_align", "t_dodge", "dodge_edge", "source", "candidates", "after_timing",
+                 "after_pruning", "evaluated", "safe", "grid_candidates", "w_node")
+SEG_FIELDS = ("edge", "t0", "f0", "rate", "place")
+PACKED_KEYS = frozenset(RESULT_FIELDS + ("path_offsets", "path_edges", "seg_rows", "seg_offsets",
+                                         "seg_end_t") + tuple("seg_" + k for k in SEG_FIELDS))
+
+
+# --------------------------------------------------------------------------- wire format
+def pack(r: BatchResult) -> dict:
+    """A :class:`BatchResult` as a flat dict of arrays.
+
+    The scalar fields ``(n,)`` (``w_node (n, 3)``), the chosen paths CSR
+    (``path_offsets (n+1,) int32``, ``path_edges``), and the chosen timelines
+    CSR: ``seg_rows (m,) int32`` (the rows with a result), ``seg_offsets
+    (m+1,) int64``, ``seg_edge`` int32, ``seg_t0`` s, ``seg_f0`` frames,
+    ``seg_rate`` frames/s, ``seg_place (S, 4)`` (cos, sin, tx, tz, node frame),
+    ``seg_end_t (m,)`` s.
+    """
+    d = {k: np.asarray(getattr(r, k)) for k in RESULT_FIELDS}
+    d["path_offsets"] = np.asarray(r.path_offsets, np.int32)
+    d["path_edges"] = np.asarray(r.path_edges, np.int32)
+    ch = r.seg.get("chosen", {})
+    rows = np.array(sorted(ch), np.int32)
+    d["seg_rows"] = rows
+    d["seg_offsets"] = np.concatenate([[0], np.cumsum([len(ch[i]["edge"]) for i in rows])]
+                                      ).astype(np.int64)
+    for k in SEG_FIELDS:
+        parts = [np.asarray(ch[i][k]) for i in rows]
+        if parts:
+            d["seg_" + k] = np.concatenate(parts)
+        else:
+            d["seg_" + k] = np.zeros((0, 4) if k == "place" else 0,
+                                     np.int32 if k == "edge" else np.float64)
+    d["seg_end_t"] = np.array([ch[i]["end_t"] for i in rows], np.float64)
+    return d
+
+
+def unpack(d) -> BatchResult:
+    """The inverse of :func:`pack`."""
+    n = int(np.asarray(d["found"]).shape[0])
+    r = BatchResult(n, **{k: np.array(d[k]) for k in RESULT_FIELDS})
+    r.path_offsets = np.array(d["path_offsets"], np.int32)
+    r.path_edges = np.array(d["path_edges"], np.int32)
+    so = np.asarray(d["seg_offsets"])
+    chosen = {}
+    for j, row in enumerate(np.asarray(d["seg_rows"]).tolist()):
+        s0, s1 = so[j], so[j + 1]
+        rec = {k: np.array(d["seg_" + k][s0:s1]) for k in SEG_FIELDS}
+        rec["path"] = r.path(row).copy()
+        rec["end_t"] = float(d["seg_end_t"][j])
+        chosen[row] = rec
+    if chosen:
+        r.seg["chosen"] = chosen
+    return r
+
+
+def _merge_packed(ps) -> dict:
+    d = {k: np.concatenate([p[k] for p in ps]) for k in RESULT_FIELDS}
+    base = np.cumsum([0] + [len(p["found"]) for p in ps])
+    pbase = np.cumsum([0] + [len(p["path_edges"]) for p in ps])
+    sbase = np.cumsum([0] + [len(p["seg_edge"]) for p in ps])
+    d["path_offsets"] = np.concatenate([[0]] + [p["path_offsets"][1:] + pbase[i]
+                                                for i, p in enumerate(ps)]).astype(np.int32)
+    d["path_edges"] = np.concatenate([p["path_edges"] for p in ps]).astype(np.int32)
+    d["seg_rows"] = np.concatenate([p["seg_rows"] + base[i] for i, p in enumerate(ps)]
+                                   ).astype(np.int32)
+    d["seg_offsets"] = np.concatenate([[0]] + [p["seg_offsets"][1:] + sbase[i]
+                                                for i, p in enumerate(ps)]).astype(np.int64)
+    for k in SEG_FIELDS + ("end_t",):
+        d["seg_" + k] = np.concatenate([p["seg_" + k] for p in ps])
+    return d
+
+
+def results_equal(a: BatchResult, b: BatchResult) -> bool:
+    """Whether two results hold exactly the same arrays (NaN equal to NaN, dtypes equal)."""
+    pa, pb = pack(a), pack(b)
+    return all(pa[k].dtype == pb[k].dtype and np.array_equal(
+        pa[k], pb[k], equal_nan=pa[k].dtype.kind == "f") for k in PACKED_KEYS)
+
+
+def merge(results) -> BatchResult:
+    """Concatenate :class:`BatchResult` s (or packed dicts) in order; rows renumbered."""
+    ps = [r if isinstance(r, dict) else pack(r) for r in results]
+    if not ps:
+        raise ValueError("merge: no results")
+    return unpack(_merge_packed(ps))
+
+
+# --------------------------------------------------------------------------- worker side
+_ENGINES: dict = {}
+_LOCK = threading.Lock()
+_STATS = {"chunks": 0, "queries": 0}
+
+
+def _one_thread() -> None:
+    """One numba thread and one PoCL compute thread in this process."""
+    os.environ.setdefault("POCL_MAX_PTHREAD_COUNT", "1")      # PoCL < 5
+    os.environ.setdefault("POCL_CPU_MAX_CU_NUM", "1")         # PoCL >= 5
+    try:
+        import numba
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):
+        pass
+
+
+def worker_engine(graph_path, backend="numba", config=None):
+    """This process's :class:`Engine` for ``graph_path`` (loaded on first use, then kept)."""
+    key = (os.path.abspath(os.fspath(graph_path)), backend, repr(config))
+    with _LOCK:
+        eng = _ENGINES.get(key)
+        if eng is None:
+            _one_thread()
+            from .graph.io import load_graph
+            from .search.engine import Engine
+            eng = Engine(load_graph(graph_path), backend=backend, config=config)
+            eng._batch_lock = threading.Lock()
+            _ENGINES[key] = eng
+    return eng
+
+
+def _run_chunk(graph_path, backend, config, exhaustive, edge, time, transform, spheres, counts):
+    from .attacks import AttackBatch
+    from .score import states_from_arrays
+    eng = worker_engine(graph_path, backend, config)
+    states = states_from_arrays(edge, time, transform)
+    with eng._batch_lock:            # a worker with several threads runs chunks one by one
+        r = eng.dodge_batch(states, AttackBatch(spheres, counts), exhaustive=exhaustive)
+        _STATS["chunks"] += 1
+        _STATS["queries"] += r.n
+    return pack(r)
+
+
+def worker_stats() -> dict:
+    """This process's engines and the chunks / queries it has run (``client.run(worker_stats)``)."""
+    import numba
+    return dict(engines=len(_ENGINES), numba_threads=numba.get_num_threads(), **_STATS)
+
+
+def _warm(graph_path, backend, config):
+    eng = worker_engine(graph_path, backend, config)
+    return eng.backend.name
+
+
+# --------------------------------------------------------------------------- client side
+def _inputs(states, attacks):
+    from .attacks import AttackBatch
+    from .score import states_arrays
+    ab = attacks if isinstance(attacks, AttackBatch) else AttackBatch.from_attacks(attacks)
+    sa = states_arrays(list(states))
+    if len(sa["edge"]) != len(ab):
+        raise ValueError(f"dodge_batch: {len(sa['edge'])} states but {len(ab)} attacks")
+    return sa, ab
+
+
+class ClusterRunner:
+    """Runs chunks of queries on a Dask ``client``'s workers (used by :func:`dodge.score.score`).
+
+    Parameters
+    ----------
+    client : distributed.Client
+    graph_path : str -- a graph file every worker can read (a shared filesystem)
+    backend : str -- the back end the workers use; config : SearchConfig or None
+    """
+
+    def __init__(self, client, graph_path, backend="numba", config=None, exhaustive=False):
+        self.client = client
+        self.graph_path = os.fspath(graph_path)
+        self.backend_name = backend
+        self.config = config
+        self.exhaustive = exhaustive
+
+    def run_chunks(self, states, attacks, chunks):
+        """Yield ``(i, BatchResult)`` for each ``chunks[i] = (start, stop)`` as they finish."""
+        from dask.base import tokenize
+        from distributed import as_completed
+        sa, ab = _inputs(states, attacks)
+        tok = tokenize(self.graph_path, self.backend_name, repr(self.config), sa["edge"],
+                       sa["time"], ab.counts)
+        futs = {}
+        for i, (a, b) in enumerate(chunks):
+            f = self.client.submit(_run_chunk, self.graph_path, self.backend_name, self.config,
+                                   self.exhaustive, sa["edge"][a:b], sa["time"][a:b],
+                                   sa["transform"][a:b], ab.spheres[a:b], ab.counts[a:b],
+                                   key=f"dodge-chunk-{tok}-{a}-{b}", pure=False)
+            futs[f] = i
+        for f in as_completed(list(futs)):
+            i = futs.pop(f)
+            d = f.result()
+            f.release()
+            yield i, unpack(d)
+
+
+def warm_up(client, graph_path, backend="numba", config=None) -> dict:
+    """Load the graph and build the engine on every worker now; worker → back end name."""
+    return client.run(_warm, os.fspath(graph_path), backend, config)
+
+
+def dodge_batch(client, graph_path, states, attacks, chunk_size=1000, backend="numba",
+                config=None, exhaustive=False) -> BatchResult:
+    """:meth:`dodge.Engine.dodge_batch` on a Dask cluster; the same :class:`BatchResult`.
+
+    Parameters
+    ----------
+    client : distributed.Client -- connected to the cluster
+    graph_path : str -- graph file (``MotionGraph.save``) readable by every worker
+    states : sequence of State (n); attacks : sequence of Attack / (K, 5) arrays, or an
+        AttackBatch (n)
+    chunk_size : int -- queries per task
+    backend : str -- region-kernel back end on the workers; config : SearchConfig
+
+    See also :meth:`dodge.Engine.dodge_batch` (one machine) and
+    :func:`dodge.score.score` (resumable, writes files).
+    """
+    if int(chunk_size) < 1:
+        raise ValueError(f"dodge_batch: chunk_size must be >= 1, got {chunk_size}")
+    sa, ab = _inputs(states, attacks)
+    n = len(ab)
+    chunks = [(a, min(a + int(chunk_size), n)) for a in range(0, n, int(chunk_size))]
+    from .score import states_from_arrays
+    runner = ClusterRunner(client, graph_path, backend, config, exhaustive)
+    done = dict(runner.run_chunks(states_from_arrays(**sa), ab, chunks))
+    return merge([done[i] for i in range(len(chunks))])
