@@ -264,19 +264,28 @@ def _frame_bounds(es, out):
 
 
 @njit(cache=True, inline="always")
-def _locate(att, k, slo, shi, st0, se, e_off, sf0, srate):
-    """Segment, frames and weight of attack sphere ``k`` on a pair's timeline."""
+def _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, jhint):
+    """Segment, frames and weight of attack sphere ``k`` on a pair's timeline.
+
+    The segment is the last with ``seg_t0 <= t`` (the first if none).  Attack
+    times are non-decreasing, so the search walks forward from ``jhint`` (the
+    previous sphere's segment) and falls back to a binary search otherwise.
+    """
     t = np.float64(att[k, 4])
-    # last segment with seg_t0 <= t (binary search; the first if none)
-    lo = slo + 1
-    hi = shi
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if st0[mid] <= att[k, 4]:
-            lo = mid + 1
-        else:
-            hi = mid
-    j = lo - 1
+    j = jhint
+    if j < slo or j >= shi or st0[j] > att[k, 4]:
+        lo = slo + 1
+        hi = shi
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if st0[mid] <= att[k, 4]:
+                lo = mid + 1
+            else:
+                hi = mid
+        j = lo - 1
+    else:
+        while j + 1 < shi and st0[j + 1] <= att[k, 4]:
+            j += 1
     e = se[j]
     row0 = e_off[e]
     nf = e_off[e + 1] - row0
@@ -350,18 +359,20 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
         if B > 0 and n > 0:
             lbs = np.empty(n)
             kstar = k0
+            j = slo
             for k in range(k0, k0 + n):
-                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate)
+                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
                 lbs[k - k0] = _lower_bound(att, k, g0, g1, w, sp[j], bounds)
                 if lbs[k - k0] < lbs[kstar - k0]:
                     kstar = k
-            j, g0, g1, w = _locate(att, kstar, slo, shi, st0, se, e_off, sf0, srate)
+            j, g0, g1, w = _locate(att, kstar, slo, shi, st0, se, e_off, sf0, srate, slo)
             best, bb = _body_min(att, kstar, g0, g1, w, sp[j], es)
             bk = kstar
+            j = slo
             for k in range(k0, k0 + n):
                 if k == kstar or lbs[k - k0] > best + 1e-6:
                     continue
-                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate)
+                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
                 d, b = _body_min(att, k, g0, g1, w, sp[j], es)
                 if d < best or (d == best and k < bk):
                     best = d

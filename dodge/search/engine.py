@@ -24,6 +24,7 @@ from . import timing as TM
 from .config import SearchConfig
 from .grid import grid_candidates, grid_path_table
 from .paths import PathTable, enumerate_paths
+from .prepare import prepare_batch
 from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish
 from .result import DodgeResult
 from .state import State, initial_state
@@ -110,44 +111,13 @@ class Engine:
     def initial_state(self, edge=None, transform=(0.0, 0.0, 0.0)) -> State:
         return initial_state(self.graph, edge, transform)
 
-    def _body_at(self, edge: int, frame: float) -> np.ndarray:
-        """Body spheres ``(B, 4)`` of ``edge`` at fractional ``frame``, edge-local."""
-        o = self._frame_off
-        n = o[edge + 1] - o[edge]
-        f = min(max(frame, 0.0), n - 1)
-        i0 = int(np.floor(f))
-        i1 = min(i0 + 1, n - 1)
-        w = f - i0
-        s = self._spheres
-        return (1 - w) * s[o[edge] + i0].astype(np.float64) + w * s[o[edge] + i1]
-
     def prepare(self, state: State, attack):
-        """Common query set-up: the attack in the next node's frame and the timing anchors."""
+        """Query set-up (stage 1) for one query: see :func:`dodge.search.prepare.prepare_batch`."""
         att = attack.spheres if isinstance(attack, Attack) else validate_attack_array(attack)
-        state.check(self.graph)
-        cfg = self.config
-        if att[0, 4] > cfg.horizon:
-            raise ValueError(f"attack[0].t = {att[0, 4]:.3f} s is beyond the search horizon "
-                             f"({cfg.horizon} s): nothing to dodge yet")
-        e = int(state.edge)
-        lead = max(0.0, self.dur[e] - state.time)
-        w_node = state.next_transform(self.graph)
-        inv = T2.invert(w_node)
-        att_node = att.astype(np.float64).copy()
-        att_node[:, :3] = T2.apply_points(inv, att[:, :3])
-        cur_place = T2.to_placement(T2.invert(self._edge_end[e])).astype(np.float64)
-        # the body as it stands now, in the node frame
-        body = self._body_at(e, state.time * self.fps)
-        c, s, tx, tz = cur_place
-        bx = c * body[:, 0] + s * body[:, 2] + tx
-        bz = -s * body[:, 0] + c * body[:, 2] + tz
-        d = (np.sqrt((att_node[:, None, 0] - bx) ** 2 + (att_node[:, None, 1] - body[:, 1]) ** 2
-                     + (att_node[:, None, 2] - bz) ** 2) - att_node[:, None, 3] - body[:, 3])
-        k_arr = int(np.argmin(d.min(axis=1)))
-        t_align = float(att_node[k_arr, 4]) if cfg.align == "arrival" else float(att_node[0, 4])
-        return dict(att=att_node, lead=lead, node=int(self.graph.arrays["edge_dst"][e]),
-                    edge=e, f0=state.time * self.fps, cur_place=cur_place, t_align=t_align,
-                    w_node=w_node, d_now=float(d.min()))
+        try:
+            return prepare_batch(self, [state], [att])[0]
+        except ValueError as e:
+            raise ValueError(str(e).removeprefix("query 0: ")) from None
 
     def candidates(self, q, exhaustive=False):
         """``(PathTable, source)`` for a prepared query."""
@@ -216,12 +186,10 @@ class Engine:
             raise ValueError(f"dodge_batch: {len(states)} states but {len(atts)} attacks")
         n = len(states)
         out = BatchResult.empty(n)
-        qs = []
-        for i, (st, att) in enumerate(zip(states, atts)):
-            try:
-                qs.append(self.prepare(st, att))
-            except ValueError as e:
-                raise ValueError(f"query {i}: {e}") if n > 1 else e from None
+        try:
+            qs = prepare_batch(self, states, atts)
+        except ValueError as e:
+            raise (ValueError(str(e).removeprefix("query 0: ")) if n == 1 else e) from None
         ms["prepare"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         tables, src = [], np.zeros(n, np.int8)

@@ -258,6 +258,33 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
     return count, False
 
 
+def _run_dfs(a, dur, fps, node, horizon, plain, dodge, max_depth, cap, dedupe, quant_m,
+             quant_yaw, timing, plain_until):
+    """One DFS with output buffers for ``cap`` paths: ``(count, truncated, buffers)``."""
+    o_edges = np.empty((cap, max_depth), np.int32)
+    o_len = np.empty(cap, np.int32)
+    o_dodge = np.empty(cap, np.int32)
+    o_tpre, o_up, o_down, o_total = (np.empty(cap) for _ in range(4))
+    o_prefix = np.empty((cap, 3))
+    seen = np.zeros(1 << int(np.ceil(np.log2(8 * cap + 16))), np.uint64)
+    if timing is None:
+        target, lead_fast, lead_slow, p_min, p_max, tol = np.nan, 0.0, 0.0, 1.0, 1.0, 0.0
+        dodge_off = np.zeros(len(dur))
+    else:
+        target, lead_fast, lead_slow, p_min, p_max, tol, dodge_off = (
+            timing[k] for k in ("target", "lead_fast", "lead_slow", "p_min", "p_max", "tol",
+                                "dodge_off"))
+    t_plain = float(horizon if plain_until is None else min(horizon, plain_until))
+    n, trunc = _dfs(np.int32(node), a["out_offsets"], a["out_edges"], a["edge_dst"], dur,
+                    a["edge_dodge"], a["edge_flags"], a["edge_end"].astype(np.float64),
+                    float(horizon), int(max_depth), int(cap), bool(plain), bool(dodge),
+                    bool(dedupe), float(fps), float(quant_m), float(quant_yaw), seen,
+                    t_plain, float(target), float(lead_fast), float(lead_slow), float(p_min),
+                    float(p_max), np.asarray(dodge_off, np.float64), float(tol),
+                    o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+    return n, trunc, (o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+
+
 def enumerate_paths(graph_arrays, fps, node, horizon=2.0, plain=True, dodge=True,
                     max_depth=32, max_paths=20000, dedupe=True, quant_m=0.05,
                     quant_yaw=np.radians(5.0), timing=None, plain_until=None) -> PathTable:
@@ -270,27 +297,14 @@ def enumerate_paths(graph_arrays, fps, node, horizon=2.0, plain=True, dodge=True
     """
     a = graph_arrays
     dur = np.diff(a["frame_offsets"]).astype(np.float64) / float(fps)
-    o_edges = np.empty((max_paths, max_depth), np.int32)
-    o_len = np.empty(max_paths, np.int32)
-    o_dodge = np.empty(max_paths, np.int32)
-    o_tpre, o_up, o_down, o_total = (np.empty(max_paths) for _ in range(4))
-    o_prefix = np.empty((max_paths, 3))
-    seen = np.zeros(1 << int(np.ceil(np.log2(8 * max_paths + 16))), np.uint64)
-    if timing is None:
-        target, lead_fast, lead_slow, p_min, p_max, tol = np.nan, 0.0, 0.0, 1.0, 1.0, 0.0
-        dodge_off = np.zeros(len(dur))
-    else:
-        target, lead_fast, lead_slow, p_min, p_max, tol, dodge_off = (
-            timing[k] for k in ("target", "lead_fast", "lead_slow", "p_min", "p_max", "tol",
-                                "dodge_off"))
-    t_plain = float(horizon if plain_until is None else min(horizon, plain_until))
-    n, trunc = _dfs(np.int32(node), a["out_offsets"], a["out_edges"], a["edge_dst"], dur,
-                    a["edge_dodge"], a["edge_flags"], a["edge_end"].astype(np.float64),
-                    float(horizon), int(max_depth), int(max_paths), bool(plain), bool(dodge),
-                    bool(dedupe), float(fps), float(quant_m), float(quant_yaw), seen,
-                    t_plain, float(target), float(lead_fast), float(lead_slow), float(p_min),
-                    float(p_max), np.asarray(dodge_off, np.float64), float(tol),
-                    o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+    cap = min(int(max_paths), 1024)      # small buffers first; grow if they overflow
+    while True:
+        n, trunc, bufs = _run_dfs(a, dur, fps, node, horizon, plain, dodge, max_depth, cap, dedupe,
+                                  quant_m, quant_yaw, timing, plain_until)
+        if not trunc or cap >= max_paths:
+            break
+        cap = min(int(max_paths), cap * 8)
+    o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total = bufs
     lens = o_len[:n]
     offs = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
     mask = np.arange(max_depth)[None, :] < lens[:, None]
