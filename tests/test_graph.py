@@ -221,3 +221,29 @@ def test_build_rejects_mixed_skeletons(boxing):
     ms = load_motion_set([boxing / "box-1.bvh", boxing / "box-3.bvh"], scale=0.01)
     with pytest.raises(ValueError, match="retarget_to"):
         build_graph(ms)
+
+
+def test_no_cycle_is_a_clear_error(synthetic_set):
+    from dodge.motionset import MotionSet
+    one = MotionSet.from_clips([synthetic_set.clips[0].slice(0, 200)])
+    with pytest.raises(ValueError, match="no strongly connected component"):
+        build_graph(one, GraphConfig(threshold=1e-4))
+
+
+def test_other_real_data_builds_and_dodges(mocap):
+    """CMU 76_03 + 77_09 (31 joints, CMU units, 120 fps) on one skeleton at 60 fps."""
+    from dodge.motionset import load_motion_set
+    from dodge.search.engine import Engine
+    from dodge.search.grid import build_grids
+    from dodge.demo import random_queries
+    ms = load_motion_set([mocap / "cmu-76-avoid" / "76_03.bvh", mocap / "cmu-77-duck" / "77_09.bvh"],
+                         annotations=[mocap / "cmu-76-avoid" / "annotations.json",
+                                      mocap / "cmu-77-duck" / "annotations.json"],
+                         scale=0.05644, fps=60, mirror=True, retarget_to="first")
+    g = build_graph(ms)
+    assert g.summary()["dodges_kept"] >= 4
+    build_grids(g)
+    eng = Engine(g, backend="numba")
+    states, balls = random_queries(g, 100, 1, distance=(5, 8), speed=(4, 7), radius=0.06)
+    out = eng.dodge_batch(states, balls)
+    assert (out.kind == 1).sum() >= 5

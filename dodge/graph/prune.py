@@ -42,6 +42,10 @@ def choose_component(arrays, mode: str, fps: float):
     else:  # most dodges, ties broken by size
         pick = int(np.lexsort((seconds, dodges))[-1])
     keep = inside & (lab[src] == pick)
+    if not keep.any():
+        raise ValueError("build_graph: no strongly connected component holds an edge (the "
+                         "transitions form no cycle); raise GraphConfig.threshold, add clips, "
+                         "or build with prune='none'")
     total = float(nframes.sum() / fps)
     info = dict(mode=mode, components=int(n_comp), kept_seconds=float(seconds[pick]),
                 total_edge_seconds=total,
