@@ -293,35 +293,51 @@ def sweep(azimuths, heights, speeds, distance=4.0, radius=0.1, fps=60, centre=(0
 
 
 # --------------------------------------------------------------------------- punches
-def punches(motion_set, distance=0.75, t0=0.3, radius=0.06, joints=None, subtypes=None,
+def punches(motion_set, reach=0.1, t0=0.3, radius=0.06, joints=None, subtypes=None,
             centre=(0.0, 0.0)) -> list:
-    """Real punches from the annotated attack clips, thrown at a defender at ``centre``.
+    """Real punches from the annotated attack clips, each thrown at a defender at ``centre``.
 
     For every attack annotation of ``motion_set`` (those whose ``subtype`` is
-    in ``subtypes``, when given), the attacker's clip is placed so that at
-    the range's first frame its root stands ``distance`` m in front of the
-    defender (world ``(centre.x, centre.z + distance)``) facing it (-Z); the
+    in ``subtypes``, when given), the attacker's clip is turned and moved on
+    the ground so that its strike comes straight at the defender along -Z:
+    the first striking joint's horizontal path, from the range's first frame
+    to the frame where it is furthest from there (full extension), points
+    along -Z and ends ``reach`` m in front of the defender's vertical axis,
+    at world ``(centre.x, centre.z + reach)`` (heights as captured).  The
     striking joints' spheres (``radius`` m) over the range then make an
     :meth:`Attack.from_clip` whose first sphere time is ``t0`` s.
 
     Returns a list of :class:`Attack` (world frame, metres, seconds).
     """
-    from . import transform2d as T2
-    from .graph.edges import ground_frames
-    if not (np.isfinite(distance) and distance > 0):
-        raise ValueError(f"punches: distance must be > 0 m, got {distance}")
+    if not (np.isfinite(reach) and reach >= 0):
+        raise ValueError(f"punches: reach must be >= 0 m, got {reach}")
     if not (np.isfinite(t0) and t0 >= 0):
         raise ValueError(f"punches: t0 must be >= 0 s, got {t0}")
+    from . import transform2d as T2
+    from .graph.edges import ground_frames
     cx, cz = (float(c) for c in np.asarray(centre, np.float64).reshape(2))
-    want = np.array([cx, cz + float(distance), np.pi])
     out = []
     for a in motion_set.actions("attack"):
         if subtypes is not None and a.subtype not in subtypes:
             continue
         clip = motion_set.clip(a.clip)
+        j = clip.skeleton.index((list(joints) if joints else list(a.joints))[0])
         f0 = int(np.floor(a.start * clip.fps))
-        g = ground_frames(clip.root_pos[f0:f0 + 1], clip.rotations[f0:f0 + 1, 0])[0]
-        place = T2.compose(want, T2.invert(g))
+        f1 = min(clip.n_frames - 1, int(np.ceil(a.end * clip.fps)))
+        # the joint's path in the attacker's ground frame at f0 (the frame that
+        # Attack.from_clip's attacker_transform places)
+        g0 = ground_frames(clip.root_pos[f0:f0 + 1], clip.rotations[f0:f0 + 1, 0])[0]
+        path = T2.apply_points(T2.invert(g0), clip.positions()[f0:f1 + 1, j])[:, [0, 2]]
+        disp = np.linalg.norm(path - path[0], axis=1)
+        pe = path[int(np.argmax(disp))]
+        d = pe - path[0]
+        if np.linalg.norm(d) < 1e-6:
+            raise ValueError(f"punches: the {a.kind} {a.clip} {a.start:.2f}s does not move its "
+                             "striking joint")
+        alpha = np.pi - np.arctan2(d[0], d[1])          # strike heading → -Z
+        c, s_ = np.cos(alpha), np.sin(alpha)
+        end = np.array([c * pe[0] + s_ * pe[1], -s_ * pe[0] + c * pe[1]])
+        place = (cx - end[0], cz + float(reach) - end[1], alpha)
         out.append(Attack.from_clip(motion_set, a, attacker_transform=place, radius=radius,
                                     t0=t0, joints=joints))
     if not out:

@@ -138,6 +138,8 @@ def _one_thread() -> None:
 
 def worker_engine(graph_path, backend="numba", config=None):
     """This process's :class:`Engine` for ``graph_path`` (loaded on first use, then kept)."""
+    from .search.config import SearchConfig
+    config = config if config is not None else SearchConfig()
     key = (os.path.abspath(os.fspath(graph_path)), backend, repr(config))
     with _LOCK:
         eng = _ENGINES.get(key)
@@ -196,10 +198,11 @@ class ClusterRunner:
     """
 
     def __init__(self, client, graph_path, backend="numba", config=None, exhaustive=False):
+        from .search.config import SearchConfig
         self.client = client
         self.graph_path = os.fspath(graph_path)
         self.backend_name = backend
-        self.config = config
+        self.config = config if config is not None else SearchConfig()
         self.exhaustive = exhaustive
 
     def run_chunks(self, states, attacks, chunks):
