@@ -28,11 +28,15 @@ def validate_attack_array(a, name: str = "attack") -> np.ndarray:
         raise ValueError(f"{name}: shape must be (K, 5) = x, y, z, r, t; got {arr.shape}")
     if arr.shape[0] == 0:
         raise ValueError(f"{name}: has no spheres (K = 0)")
-    arr = arr.astype(np.float32)
-    bad = ~np.isfinite(arr)
+    with np.errstate(over="ignore"):
+        a32 = arr.astype(np.float32)
+    bad = ~np.isfinite(a32)
     if bad.any():
         k, c = np.argwhere(bad)[0]
+        if np.isfinite(arr[k, c]):
+            raise ValueError(f"{name}[{k}].{'xyzrt'[c]} = {arr[k, c]:g} is too large for float32")
         raise ValueError(f"{name}[{k}].{'xyzrt'[c]} is not finite ({arr[k, c]})")
+    arr = a32
     r = arr[:, 3]
     if (r <= 0).any():
         k = int(np.argmax(r <= 0))

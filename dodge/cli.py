@@ -2,6 +2,9 @@
 
 Subcommands: ``info`` (clips and annotations), ``build`` (motion graph),
 ``demo`` (the quick start's main job: graph + random balls + dodges),
+``score`` (resumable batch scoring of attack files, random balls or sweeps,
+optionally on a Dask cluster), ``coverage`` (azimuth x height heatmap PNG +
+JSON), ``doctor`` (OpenCL devices, numba, caches, back-end self-test),
 ``bench`` (benchmarks that print ratios measured in one run).
 ``main(argv) -> int`` is the entry point; it returns the exit status
 (0 ok, 1 failure, 2 bad input or usage).
@@ -121,11 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     pbe.add_argument("what", choices=("kernels", "build", "table1", "batch"))
     pbe.add_argument("rest", nargs=argparse.REMAINDER)
     pbe.set_defaults(func=cmd_bench)
-    try:
-        from .demo import add_parser as add_demo
-        add_demo(sub)
-    except ImportError:
-        pass
+    # subcommands that live in their own modules (each exposes add_parser(sub))
+    from . import coverage, demo, doctor, score
+    for mod in (demo, score, coverage, doctor):
+        mod.add_parser(sub)
     return p
 
 

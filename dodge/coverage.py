@@ -181,7 +181,7 @@ def add_parser(sub):
                    "results file instead of scoring")
     p.add_argument("--title", default=None)
     add_common_args(p)
-    p.set_defaults(states=8)
+    p.set_defaults(states=16, radius=0.06)          # the paper's 6 cm balls, 16 idle poses
     add_sweep_args(p)
     p.set_defaults(func=run_coverage)
     return p

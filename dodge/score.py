@@ -353,8 +353,12 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
 
 
 # --------------------------------------------------------------------------- command line
-def add_sweep_args(p, azimuths=tuple(range(0, 360, 15)), heights=None, speeds=(6.0, 9.0, 12.0)):
-    """The sweep options shared by ``dodge score --sweep`` and ``dodge coverage``."""
+def add_sweep_args(p, azimuths=tuple(range(0, 360, 15)), heights=None, speeds=(4.0, 5.5, 7.0)):
+    """The sweep options shared by ``dodge score --sweep`` and ``dodge coverage``.
+
+    Defaults: the paper's experiment (balls 6 m away at 4–7 m/s), every 15°
+    of azimuth, every 10 cm of height from 0.3 to 2.0 m.
+    """
     heights = heights or tuple(np.round(np.arange(0.3, 2.01, 0.1), 2))
     p.add_argument("--azimuths", type=float, nargs="+", default=list(azimuths), metavar="DEG",
                    help="ball azimuths, degrees (0 = in front, 90 = from the +X side)")
@@ -362,7 +366,7 @@ def add_sweep_args(p, azimuths=tuple(range(0, 360, 15)), heights=None, speeds=(6
                    help="ball heights above the ground, m")
     p.add_argument("--speeds", type=float, nargs="+", default=list(speeds), metavar="MPS",
                    help="ball speeds, m/s")
-    p.add_argument("--sweep-distance", type=float, default=4.0, help="start distance, m")
+    p.add_argument("--sweep-distance", type=float, default=6.0, help="start distance, m (6)")
 
 
 def sweep_from_args(args):

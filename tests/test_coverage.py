@@ -125,7 +125,7 @@ def test_coverage_command_png_and_json(boxing_graph, tmp_path):
     assert doc["height_m"] == [1.2, 1.6] and doc["info"]["states"] == 3
     assert np.array(doc["n"]).tolist() == [[3] * 4, [3] * 4]
     # the JSON holds the numbers of the scores it was made from
-    res, extra = load_results(output_paths(str(out) + "-scores")[0])
+    res, _ = load_results(output_paths(str(out) + "-scores")[0])
     assert res.n == 24
     t = coverage_from_results(output_paths(str(out) + "-scores")[0])
     assert doc["safe"] == t["dodged"].tolist() and int(res.found.sum()) == doc["overall"]["safe"]

@@ -6,13 +6,12 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from dodge.attacks import AttackBatch  # noqa: E402
-from dodge.demo import random_queries  # noqa: E402
-from dodge.distributed import (ClusterRunner, dodge_batch, results_equal, warm_up,  # noqa: E402
-                               worker_stats)
-from dodge.errors import GraphFileError  # noqa: E402
-from dodge.score import output_paths, score  # noqa: E402
-from dodge.search.engine import Engine  # noqa: E402
+from dodge.attacks import AttackBatch
+from dodge.demo import random_queries
+from dodge.distributed import ClusterRunner, dodge_batch, results_equal, warm_up, worker_stats
+from dodge.errors import GraphFileError
+from dodge.score import output_paths, score
+from dodge.search.engine import Engine
 
 
 @pytest.fixture(scope="module")

@@ -157,7 +157,6 @@ def test_alignment_moment_is_met_within_a_frame(boxing_graph, align):
         t_hit = float(t_nat * rng.uniform(0.85, 1.15))
         # a ball aimed 0.6 m in front of the character so it never hits
         target = np.array([0.0, 1.3, 0.9])
-        w = st.next_transform(g)
         from dodge import transform2d as T2
         tgt = T2.apply_points(T2.compose(np.asarray(st.transform), [0, 0, 0]), target)
         origin = tgt + np.array([3.0, 0.0, 0.0])

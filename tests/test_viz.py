@@ -311,10 +311,14 @@ def test_stick_figures_draw_the_skeleton(small_graph):
     ms, _ = small_graph
     clip = ms.clips[0]
     frames = [0, 30, -1]
-    fig = V.stick_figures(clip, frames, view="front", highlight=("Head",), face=False,
-                          centre=False, attack=np.array([[0, 1.5, 0.5, 0.1, 1.0]]))
-    assert len(fig.axes) == 3
     pos = clip.positions()
+    r30 = pos[30, 0]
+    att = np.array([[r30[0], 1.5, r30[2] + 0.3, 0.1, 1.0],      # frame 30, 0.3 m ahead: drawn
+                    [r30[0], 1.5, r30[2] + 3.0, 0.1, 1.0],      # 3 m ahead: only noted
+                    [r30[0], 1.5, r30[2], 0.1, 2.0]])           # t = 2.0 s: no panel
+    fig = V.stick_figures(clip, frames, view="front", highlight=("Head",), face=False,
+                          centre=False, attack=att)
+    assert len(fig.axes) == 3
     sk = clip.skeleton
     for ax, f in zip(fig.axes, [0, 30, clip.n_frames - 1]):
         bones = ax.lines[:sk.n_joints - 1]
@@ -325,8 +329,10 @@ def test_stick_figures_draw_the_skeleton(small_graph):
             assert ys == pytest.approx([pos[f, pj, 1], pos[f, j, 1]], abs=1e-6)
         head = bones[sk.index("Head") - 1]
         assert head.get_color() == V._figure.COLOURS["highlight"]
-    assert len(fig.axes[1].patches) == 1      # the sphere at t = 1.0 s = frame 30
-    assert len(fig.axes[0].patches) == 0
+    assert len(fig.axes[1].patches) == 1      # the near sphere at t = 1.0 s = frame 30
+    assert fig.axes[1].patches[0].center == pytest.approx((r30[0], 1.5))
+    assert "3.0 m" in fig.axes[1].texts[0].get_text()
+    assert len(fig.axes[0].patches) == 0 and not fig.axes[0].texts
     # facing: in the root's own frame the first figure's root sits at u = 0
     fig2 = V.stick_figures(clip, [100], face=True, centre=False)
     xs, _ = fig2.axes[0].lines[0].get_data()

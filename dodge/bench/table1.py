@@ -15,7 +15,6 @@ or chest of the character idling in the graph, cropped to the part within
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
@@ -32,7 +31,6 @@ def _run(engine, states, balls):
 
 
 def main(argv=None) -> int:
-    from ..attack import Attack
     from ..backends import available_backends
     from ..demo import random_queries
     from ..graph.build import build_graph

@@ -14,7 +14,6 @@ import time
 import numpy as np
 
 from .. import transform2d as T2
-from ..motion import quat as Q
 from . import edges as EG
 from .config import GraphConfig
 from .model import MotionGraph

@@ -165,8 +165,17 @@ def project_view(points: np.ndarray, view="front") -> np.ndarray:
     return np.stack([u, p[..., 1]], axis=-1)
 
 
+def _depth(points, view) -> np.ndarray:
+    """Signed distance of ``(..., 3)`` points towards the camera of ``view`` (0 for "top")."""
+    p = np.asarray(points, np.float64)
+    if view == "top":
+        return np.zeros(p.shape[:-1])
+    a = {"front": 0.0, "side": -np.pi / 2}[view] if isinstance(view, str) else float(view)
+    return np.sin(a) * p[..., 0] + np.cos(a) * p[..., 2]
+
+
 def stick_figures(clip, frames, view="front", highlight=(), titles=None, attack=None,
-                  size_per_figure=2.2, face=True, centre=True):
+                  size_per_figure=2.2, face=True, centre=True, depth_range=0.6):
     """Stick figures of ``clip`` at ``frames``, one panel each, on one common scale.
 
     Parameters
@@ -178,7 +187,10 @@ def stick_figures(clip, frames, view="front", highlight=(), titles=None, attack=
     titles : optional list of panel titles (default ``"frame f (t s)"``)
     attack : optional Attack or ``(K, 5)`` spheres (world, times from the
         clip's first frame): the spheres within half a frame of each panel's
-        time are drawn as circles
+        time are drawn as circles when they lie within ``depth_range``
+        metres of the root along the viewing direction; farther ones are
+        only named in a note (an orthographic view would put a ball that is
+        still metres away on top of the body)
     face : bool -- draw in the ground frame of the root at ``frames[0]``
         (origin under the root, the root's heading along +Z), so that
         ``"front"`` faces the character whatever its world heading
@@ -245,10 +257,17 @@ def stick_figures(clip, frames, view="front", highlight=(), titles=None, attack=
             t = f / clip.fps
             near = att[np.abs(att[:, 4] - t) <= 0.5 / clip.fps]
             if len(near):
-                q = project_view(near[:, :3] - shift, view)
+                depth = _depth(near[:, :3] - pos[k, 0], view)
+                shown = np.abs(depth) <= depth_range
+                q = project_view(near[shown, :3] - shift, view)
                 from matplotlib.patches import Circle
-                for (u, v), r in zip(q, near[:, 3]):
+                for (u, v), r in zip(q, near[shown, 3]):
                     ax.add_patch(Circle((u, v), r, color=COLOURS["attack"], alpha=0.8))
+                if not shown.all():
+                    far = float(np.abs(depth[~shown]).min())
+                    side = "nearer the camera" if depth[~shown][0] > 0 else "behind"
+                    ax.text(0.03, 0.97, f"attack {far:.1f} m\n{side}", transform=ax.transAxes,
+                            va="top", fontsize=7, color=COLOURS["attack"])
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal")
