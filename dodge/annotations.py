@@ -20,7 +20,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -29,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_open
 from .errors import AnnotationError
 
 __all__ = ["FORMAT", "KINDS", "Action", "Annotations", "load_annotations",
@@ -452,22 +452,9 @@ class Annotations:
 
     def to_json(self, path, indent: int | None = 1) -> None:
         """Write :meth:`to_dict` to ``path`` atomically (temp file + rename)."""
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp",
-                                   dir=path.parent if str(path.parent) else ".")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(self.to_dict(), f, indent=indent, allow_nan=False)
-                f.write("\n")
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        with atomic_open(path) as f:
+            json.dump(self.to_dict(), f, indent=indent, allow_nan=False)
+            f.write("\n")
 
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._atomic import atomic_write
 from .attack import Attack
 
 
@@ -113,20 +114,8 @@ class AttackBatch:
 
     def save(self, path) -> None:
         """Write ``.npz`` (``spheres``, ``counts``, ``format``) atomically."""
-        import os
-        import tempfile
-        from pathlib import Path
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
-        os.close(fd)
-        try:
-            np.savez(tmp, spheres=self.spheres, counts=self.counts,
-                     format=np.array("dodge-attacks/1"))
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        atomic_write(path, lambda tmp: np.savez(tmp, spheres=self.spheres, counts=self.counts,
+                                                format=np.array("dodge-attacks/1")))
 
     @classmethod
     def load(cls, path) -> AttackBatch:
@@ -188,21 +177,10 @@ class Sweep(AttackBatch):
 
     def save(self, path) -> None:
         """Write ``.npz`` atomically: the batch fields plus ``sweep_azimuth/height/speed``."""
-        import os
-        import tempfile
-        from pathlib import Path
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
-        os.close(fd)
-        try:
-            np.savez(tmp, spheres=self.spheres, counts=self.counts,
-                     format=np.array("dodge-attacks/1"), sweep_azimuth=self.axes["azimuth"],
-                     sweep_height=self.axes["height"], sweep_speed=self.axes["speed"])
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        atomic_write(path, lambda tmp: np.savez(
+            tmp, spheres=self.spheres, counts=self.counts, format=np.array("dodge-attacks/1"),
+            sweep_azimuth=self.axes["azimuth"], sweep_height=self.axes["height"],
+            sweep_speed=self.axes["speed"]))
 
     @classmethod
     def load(cls, path) -> Sweep:

@@ -23,11 +23,11 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_write  # also used by dodge.coverage
 from .distributed import PACKED_KEYS, merge, pack, unpack
 from .search.batch import KINDS, REASONS, SOURCES, BatchResult
 
@@ -36,20 +36,6 @@ STATES_FORMAT = "dodge-states/1"
 
 
 # --------------------------------------------------------------------------- files
-def atomic_write(path, write) -> None:
-    """Call ``write(tmp_path)`` then rename the temporary file over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp" + path.suffix,
-                               dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _sha(a) -> str:
@@ -380,10 +366,10 @@ def add_common_args(p):
     p.add_argument("--graph", default=None, help="graph file (default: the cached synthetic "
                    "boxer graph, built on first use)")
     p.add_argument("--states", type=int, default=1, metavar="K",
-                   help="score each attack against K seeded idle states (default 1)")
+                   help="score each attack against K seeded idle states (default %(default)s)")
     p.add_argument("--states-file", default=None, help="states .npz (dodge-states/1) instead")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--radius", type=float, default=0.1, help="ball radius, m (default 0.1)")
+    p.add_argument("--radius", type=float, default=0.1, help="ball radius, m (default %(default)s)")
     p.add_argument("--backend", default="auto", help="numpy, numba, opencl or auto")
     p.add_argument("--chunk-size", type=int, default=1000, help="queries per chunk (1000)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",

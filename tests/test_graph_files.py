@@ -257,3 +257,22 @@ def test_attack_file_bad_contents(attack_file, tmp_path):
         TALLY.add("attacks: bad contents", "ValueError")
     with pytest.raises(FileNotFoundError, match="missing.npz"):
         AttackBatch.load(tmp_path / "missing.npz")
+
+
+def test_written_files_follow_the_umask_and_keep_modes(saved, tmp_path):
+    """Atomic writes must not leave private (0o600) temp-file modes on the outputs."""
+    _, _, g = saved
+    old = os.umask(0o022)
+    try:
+        p = tmp_path / "m.dodge"
+        g.save(p)
+        assert p.stat().st_mode & 0o777 == 0o644
+        os.chmod(p, 0o640)
+        g.save(p)                                   # replacing keeps the file's mode
+        assert p.stat().st_mode & 0o777 == 0o640
+        b = AttackBatch.from_attacks(random_balls(3, seed=1))
+        b.save(tmp_path / "a.npz")
+        assert (tmp_path / "a.npz").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(old)
+    assert not [f for f in tmp_path.iterdir() if ".tmp" in f.name], "temporary files left"

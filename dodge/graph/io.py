@@ -20,14 +20,13 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from tokenize import TokenError
 
 import numpy as np
 
+from .._atomic import atomic_open
 from ..errors import GraphFileError
 from ..motion.skeleton import Skeleton
 from .model import MotionGraph
@@ -92,24 +91,12 @@ def save_graph(graph: MotionGraph, path) -> None:
                   actions=_jsonable(graph.actions), meta=_jsonable(graph.meta),
                   arrays={k: dict(dtype=str(v.dtype), shape=list(v.shape), sha256=_sha(v))
                           for k, v in graph.arrays.items()})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as z:
-                z.writestr(_HEADER, json.dumps(header))
-                for k, v in graph.arrays.items():
-                    with z.open(k + ".npy", "w", force_zip64=True) as m:
-                        np.lib.format.write_array(m, np.ascontiguousarray(v), allow_pickle=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_open(path, "wb") as f:
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as z:
+            z.writestr(_HEADER, json.dumps(header))
+            for k, v in graph.arrays.items():
+                with z.open(k + ".npy", "w", force_zip64=True) as m:
+                    np.lib.format.write_array(m, np.ascontiguousarray(v), allow_pickle=False)
 
 
 def _check_arrays(path, arrays: dict, writer: str) -> None:

@@ -15,12 +15,11 @@ folder, then :func:`os.replace`).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_open
 from ..errors import BVHError
 from . import quat as Q
 from ._bvh_parse import decode, parse
@@ -338,24 +337,8 @@ def write_bvh(clip: Clip, path, scale: float = 1.0, precision: int = 6) -> None:
     row = " ".join([f"%.{precision}f"] * vals.shape[1])
     motion = f"MOTION\nFrames: {clip.n_frames}\nFrame Time: {1.0 / clip.fps:.10g}\n"
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(header)
-            fh.write(motion)
-            fh.write("\n".join(row % tuple(r) for r in vals.tolist()))
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        try:
-            mode = os.stat(path).st_mode & 0o777
-        except OSError:
-            mode = 0o644
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_open(path, newline="\n") as fh:
+        fh.write(header)
+        fh.write(motion)
+        fh.write("\n".join(row % tuple(r) for r in vals.tolist()))
+        fh.write("\n")

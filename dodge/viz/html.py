@@ -7,11 +7,11 @@ circles, a ground grid, play/pause, a time slider and drag-to-orbit.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .._atomic import atomic_open
 
 _TEMPLATE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>%(title)s</title>
@@ -60,6 +60,8 @@ function draw(){
     g.beginPath(); g.moveTo(a[0],a[1]); g.lineTo(b[0],b[1]); g.stroke();
   }
   const hp = proj(P[D.head]); g.beginPath(); g.arc(hp[0], hp[1]-0.1*hp[2], 0.1*hp[2], 0, 7); g.stroke();
+  g.fillStyle = 'rgba(230,126,34,0.25)';            // the attack's whole path, faint
+  for (const s of D.attack){ const q = proj(s); g.beginPath(); g.arc(q[0], q[1], 1.5, 0, 7); g.fill(); }
   for (const s of D.attack){
     if (Math.abs(s[4]-t) > 0.5/D.fps) continue;
     const q = proj(s); g.fillStyle = 'rgba(230,126,34,0.85)';
@@ -83,7 +85,13 @@ cv.onmousedown = e => drag = [e.clientX, e.clientY, yaw, pitch];
 window.onmouseup = () => drag = null;
 window.onmousemove = e => { if (!drag) return; yaw = drag[2] + (e.clientX-drag[0])*0.01;
   pitch = Math.max(-1.2, Math.min(1.2, drag[3] + (e.clientY-drag[1])*0.01)); };
-frame = D.start_frame; draw(); requestAnimationFrame(tick);
+frame = D.start_frame;
+// "#t=1.25" opens at 1.25 s, paused (links to a moment; screenshots); "&yaw=0.6" sets the view
+const m = /t=([0-9.]+)/.exec(location.hash), my = /yaw=(-?[0-9.]+)/.exec(location.hash);
+if (m){ frame = Math.min(D.frames.length-1, Math.round(+m[1]*D.fps)); playing = false;
+        btn.textContent = 'play'; }
+if (my) yaw = +my[1];
+draw(); requestAnimationFrame(tick);
 </script></body></html>
 """
 
@@ -94,7 +102,10 @@ def animation_html(clip, attack=None, dodge_window=None, title="dodge", caption=
 
     ``attack`` is an :class:`~dodge.Attack` or ``(K, 5)`` array whose times
     are seconds from the clip's first frame; ``dodge_window`` ``(t0, t1)``
-    seconds colours the skeleton red while the dodge plays.
+    seconds colours the skeleton red while the dodge plays.  The attack's
+    whole path is drawn faintly, the spheres of the current frame solid.
+    Opened as ``file.html#t=1.25&yaw=0.6`` the page starts paused at 1.25 s,
+    seen from yaw 0.6 rad.
     """
     pos = clip.positions()
     att = np.zeros((0, 5)) if attack is None else np.asarray(getattr(attack, "spheres", attack))
@@ -112,19 +123,7 @@ def animation_html(clip, attack=None, dodge_window=None, title="dodge", caption=
 
 def write_animation(path, clip, attack=None, **kw) -> Path:
     """Write :func:`animation_html` to ``path`` atomically; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = animation_html(clip, attack, **kw)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return _write_text(path, animation_html(clip, attack, **kw))
 
 
 class NotebookAnimation:
@@ -161,14 +160,6 @@ def notebook_animation(clip, attack=None, width=720, height=480, **kw) -> Notebo
 
 def _write_text(path, text: str) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path) as f:
+        f.write(text)
     return path
