@@ -263,6 +263,42 @@ def _frame_bounds(es, out):
         out[f, 3] = R * (1.0 + 1e-6) + 1e-6
 
 
+@njit(cache=True, parallel=True)
+def _block_bounds(es, blk, out):
+    """Bounding sphere of each block of ``blk`` consecutive body spheres, per frame.
+
+    ``out (TF, nblk, 4)`` float64 centre, radius (padded outwards by a relative
+    and an absolute 1e-6 so rounding never makes a bound too tight).
+    """
+    TF = es.shape[0]
+    B = es.shape[1]
+    nblk = out.shape[1]
+    for f in prange(TF):
+        for i in range(nblk):
+            b0 = i * blk
+            b1 = min(B, b0 + blk)
+            cx = 0.0
+            cy = 0.0
+            cz = 0.0
+            for b in range(b0, b1):
+                cx += es[f, b, 0]
+                cy += es[f, b, 1]
+                cz += es[f, b, 2]
+            m = max(b1 - b0, 1)
+            cx /= m
+            cy /= m
+            cz /= m
+            R = 0.0
+            for b in range(b0, b1):
+                d = math.sqrt((es[f, b, 0] - cx) ** 2 + (es[f, b, 1] - cy) ** 2
+                              + (es[f, b, 2] - cz) ** 2) + es[f, b, 3]
+                R = max(R, d)
+            out[f, i, 0] = cx
+            out[f, i, 1] = cy
+            out[f, i, 2] = cz
+            out[f, i, 3] = R * (1.0 + 1e-6) + 1e-6
+
+
 @njit(cache=True, inline="always")
 def _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, jhint):
     """Segment, frames and weight of attack sphere ``k`` on a pair's timeline.
@@ -314,36 +350,56 @@ def _lower_bound(att, k, g0, g1, w, pl, bounds):
 
 
 @njit(cache=True, inline="always")
-def _body_min(att, k, g0, g1, w, pl, es):
-    """``(distance, body sphere)`` of the nearest body sphere to attack sphere ``k``."""
+def _body_min_blocked(att, k, g0, g1, w, pl, es, bb, blk, thresh):
+    """:func:`_body_min` over the blocks of body spheres that can come within ``thresh``.
+
+    A block is skipped when the distance to its interpolated bounding sphere
+    (a lower bound of every sphere in it: the interpolated spheres stay inside
+    the interpolated bound) exceeds ``thresh``; the others are scanned in body
+    sphere order, so the first-minimum rule is kept for every sphere that can
+    reach ``thresh``.  Returns ``(inf, -1)`` when every block is skipped.
+    """
     c, s, tx, tz = np.float64(pl[0]), np.float64(pl[1]), np.float64(pl[2]), np.float64(pl[3])
     ax = np.float64(att[k, 0])
     ay = np.float64(att[k, 1])
     az = np.float64(att[k, 2])
     ar = np.float64(att[k, 3])
+    B = es.shape[1]
     best = np.inf
-    bb = -1
-    for b in range(es.shape[1]):
-        x = (1.0 - w) * es[g0, b, 0] + w * es[g1, b, 0]
-        y = (1.0 - w) * es[g0, b, 1] + w * es[g1, b, 1]
-        z = (1.0 - w) * es[g0, b, 2] + w * es[g1, b, 2]
-        r = (1.0 - w) * es[g0, b, 3] + w * es[g1, b, 3]
+    bbest = -1
+    for i in range(bb.shape[1]):
+        x = (1.0 - w) * bb[g0, i, 0] + w * bb[g1, i, 0]
+        y = (1.0 - w) * bb[g0, i, 1] + w * bb[g1, i, 1]
+        z = (1.0 - w) * bb[g0, i, 2] + w * bb[g1, i, 2]
+        R = (1.0 - w) * bb[g0, i, 3] + w * bb[g1, i, 3]
         X = c * x + s * z + tx
         Z = -s * x + c * z + tz
-        dist = math.sqrt((ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2) - ar - r
-        if dist < best:
-            best = dist
-            bb = b
-    return best, bb
+        lb = math.sqrt((ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2) - ar - R
+        if lb > thresh or lb > best + 1e-6:
+            continue
+        for b in range(i * blk, min(B, (i + 1) * blk)):
+            x = (1.0 - w) * es[g0, b, 0] + w * es[g1, b, 0]
+            y = (1.0 - w) * es[g0, b, 1] + w * es[g1, b, 1]
+            z = (1.0 - w) * es[g0, b, 2] + w * es[g1, b, 2]
+            r = (1.0 - w) * es[g0, b, 3] + w * es[g1, b, 3]
+            X = c * x + s * z + tx
+            Z = -s * x + c * z + tz
+            dist = math.sqrt((ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2) - ar - r
+            if dist < best:
+                best = dist
+                bbest = b
+    return best, bbest
 
 
 @njit(cache=True, parallel=True)
 def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-                       dmin, tmin, bidx, aidx, bounds):
+                       dmin, tmin, bidx, aidx, bounds, bblocks, blk):
     """Two passes per pair: lower bounds of every attack sphere against the body's
     bounding sphere, the most promising sphere evaluated first, then only spheres
-    whose bound can still beat (or tie) the best.  Exact: same minimum and the same
-    first-minimum tie rule, in (attack row, body sphere) order, as the reference."""
+    whose bound can still beat (or tie) the best; inside each, only the blocks of
+    body spheres whose own bound can (``bblocks``, ``blk`` spheres each).  Exact:
+    same minimum and the same first-minimum tie rule, in (attack row, body
+    sphere) order, as the reference."""
     P = pa.shape[0]
     B = es.shape[1]
     for p in prange(P):
@@ -366,15 +422,16 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
                 if lbs[k - k0] < lbs[kstar - k0]:
                     kstar = k
             j, g0, g1, w = _locate(att, kstar, slo, shi, st0, se, e_off, sf0, srate, slo)
-            best, bb = _body_min(att, kstar, g0, g1, w, sp[j], es)
+            best, bb = _body_min_blocked(att, kstar, g0, g1, w, sp[j], es, bblocks, blk, np.inf)
             bk = kstar
             j = slo
             for k in range(k0, k0 + n):
                 if k == kstar or lbs[k - k0] > best + 1e-6:
                     continue
                 j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
-                d, b = _body_min(att, k, g0, g1, w, sp[j], es)
-                if d < best or (d == best and k < bk):
+                d, b = _body_min_blocked(att, k, g0, g1, w, sp[j], es, bblocks, blk,
+                                         best + 1e-6)
+                if b >= 0 and (d < best or (d == best and k < bk)):
                     best = d
                     bb = b
                     bk = k
@@ -399,6 +456,8 @@ _rasterise_serial = _serial(_rasterise)
 
 #: launches with fewer pairs (sets) than this run serially
 SERIAL_BELOW = 64
+#: body spheres per bounding block in pair_min_distance (consecutive spheres lie on one limb)
+SPHERE_BLOCK = 6
 
 
 class NumbaBackend:
@@ -418,12 +477,16 @@ class NumbaBackend:
         self._bounds_cache = (None, None)
 
     def _bounds(self, es):
-        """Per-frame bounding spheres of ``es``, cached for the last array seen (the graph's)."""
+        """Per-frame bounding spheres of ``es`` (whole body, and blocks of
+        :data:`SPHERE_BLOCK` spheres), cached for the last array seen (the graph's)."""
         key, val = self._bounds_cache
         k = (id(es), es.shape, es.ctypes.data)
         if key != k:
-            val = np.empty((es.shape[0], 4), np.float64)
-            _frame_bounds(es, val)
+            whole = np.empty((es.shape[0], 4), np.float64)
+            _frame_bounds(es, whole)
+            blocks = np.empty((es.shape[0], max(1, -(-es.shape[1] // SPHERE_BLOCK)), 4))
+            _block_bounds(es, SPHERE_BLOCK, blocks)
+            val = (whole, blocks)
             self._bounds_cache = (k, val)
         return val
 
@@ -456,8 +519,8 @@ class NumbaBackend:
         bidx = np.empty(P, np.int32)
         aidx = np.empty(P, np.int32)
         fn = _pair_min_distance_serial if P < SERIAL_BELOW else _pair_min_distance
-        bounds = self._bounds(es)
+        bounds, blocks = self._bounds(es)
         with _lock:
             fn(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-               dmin, tmin, bidx, aidx, bounds)
+               dmin, tmin, bidx, aidx, bounds, blocks, SPHERE_BLOCK)
         return dmin, tmin, bidx, aidx
