@@ -372,6 +372,43 @@ def test_pair_min_distance_random(backend, ref, seed):
                 "t_min is the reported sphere's time")
 
 
+@pytest.mark.parametrize("P", [20, 150])          # serial twin and parallel kernel (numba)
+def test_pair_min_distance_many_body_spheres(backend, ref, P):
+    """40 body spheres (several culling blocks of the numba kernel), long attacks."""
+    args = list(distance_inputs(7, P=P, A=6, E=8, B=40))
+    dw, tw, bw, kw = ref.pair_min_distance(*args)
+    dg, tg, bg, kg = backend.pair_min_distance(*args)
+    assert_same(dg, dw, f"min_dist {backend.name}")
+    tie = (kg != kw) | (bg != bw)
+    assert tie.sum() <= 1, "only near-ties may pick another sphere pair"
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_pair_min_distance_stop_below(backend, ref, seed):
+    """``stop_below``: pairs below it are reported as ``-inf``/NaN/-1, the others exactly."""
+    args = distance_inputs(seed, P=120, A=6, E=6, B=12)
+    exact = ref.pair_min_distance(*args)
+    stop = float(np.median(exact[0][np.isfinite(exact[0])]))
+    want = ref.pair_min_distance(*args, stop_below=stop)
+    from dodge.backends.numpy_ref import mark_stopped
+    for w, m in zip(want, mark_stopped(tuple(x.copy() for x in exact), stop)):
+        assert np.array_equal(w, m, equal_nan=True)
+    below = exact[0] < stop
+    assert below.any() and (~below).any()
+    assert np.all(np.isneginf(want[0][below])) and np.all(want[2][below] == -1)
+    got = backend.pair_min_distance(*args, stop_below=stop)
+    # a pair within the tolerance of the threshold may fall on either side
+    edge = np.abs(exact[0].astype(np.float64) - stop) <= 1e-5
+    for g, w, what in zip(got, want, ("min_dist", "t_min", "body", "att")):
+        if what == "min_dist":
+            assert_same(g[~edge], w[~edge], f"{what} {backend.name}")
+        else:
+            same = (g == w) | (np.isnan(g) & np.isnan(w)) if g.dtype.kind == "f" else g == w
+            assert (same | edge | ~below).all(), what
+    with pytest.raises(ValueError, match="stop_below"):
+        backend.pair_min_distance(*args, stop_below="x")
+
+
 def test_pair_min_distance_hand_case(backend):
     """One body sphere moving along local +x, 1 m per frame, played at 1 frame/s."""
     es = np.array([[[f, 1.0, 0.0, 0.1]] for f in range(5)], F32)  # (5, 1, 4)

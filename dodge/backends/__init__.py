@@ -306,7 +306,7 @@ class Backend:
 
     def pair_min_distance(self, att_spheres, att_offsets, edge_spheres, edge_frame_offsets,
                           seg_offsets, seg_edge, seg_t0, seg_f0, seg_rate, seg_placement,
-                          pair_attack):
+                          pair_attack, stop_below=None):
         """Minimum signed distance between each pair's attack and its time-warped body.
 
         Parameters
@@ -334,6 +334,12 @@ class Backend:
         seg_placement : (NS, 4) float32
             Edge-local → query frame.
         pair_attack : (P,) int32
+        stop_below : float or None, metres
+            When given, a pair whose minimum distance is below it is reported
+            only as such (distance ``-inf``, time NaN, indices -1) and a back
+            end may stop that pair at the first distance below it; every other
+            pair is exact.  The search passes its clearance: a hit candidate
+            needs no exact distance.
 
         For an attack sphere at time ``t`` the segment is the last with
         ``seg_t0 <= t`` (the first if ``t`` precedes all); the frame
@@ -353,7 +359,15 @@ class Backend:
         args = _check_pair_min_distance(att_spheres, att_offsets, edge_spheres,
                                          edge_frame_offsets, seg_offsets, seg_edge, seg_t0,
                                          seg_f0, seg_rate, seg_placement, pair_attack)
-        return self.impl.pair_min_distance(*args)
+        if stop_below is not None:
+            try:
+                stop_below = float(stop_below)
+            except (TypeError, ValueError):
+                raise ValueError(f"pair_min_distance: stop_below must be a number or None, "
+                                 f"got {stop_below!r}") from None
+            if np.isnan(stop_below):
+                raise ValueError("pair_min_distance: stop_below is NaN")
+        return self.impl.pair_min_distance(*args, stop_below=stop_below)
 
 
 def _opencl_device_exists() -> tuple[bool, str]:

@@ -31,6 +31,7 @@ import numpy as np
 from numba import config, njit, prange
 
 from ..engine.masks import MaskTables
+from .numpy_ref import mark_stopped
 
 __all__ = ["NumbaBackend"]
 
@@ -393,13 +394,14 @@ def _body_min_blocked(att, k, g0, g1, w, pl, es, bb, blk, thresh):
 
 @njit(cache=True, parallel=True)
 def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-                       dmin, tmin, bidx, aidx, bounds, bblocks, blk):
+                       dmin, tmin, bidx, aidx, bounds, bblocks, blk, stop):
     """Two passes per pair: lower bounds of every attack sphere against the body's
     bounding sphere, the most promising sphere evaluated first, then only spheres
     whose bound can still beat (or tie) the best; inside each, only the blocks of
     body spheres whose own bound can (``bblocks``, ``blk`` spheres each).  Exact:
     same minimum and the same first-minimum tie rule, in (attack row, body
-    sphere) order, as the reference."""
+    sphere) order, as the reference.  A pair stops at the first distance below
+    ``stop`` (-inf: never); ``mark_stopped`` then reports it as below."""
     P = pa.shape[0]
     B = es.shape[1]
     for p in prange(P):
@@ -426,6 +428,8 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
             bk = kstar
             j = slo
             for k in range(k0, k0 + n):
+                if best < stop:
+                    break
                 if k == kstar or lbs[k - k0] > best + 1e-6:
                     continue
                 j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
@@ -436,6 +440,11 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
                     bb = b
                     bk = k
             bt = np.float64(att[bk, 4])
+        if best < stop:                  # stopped (or exact) below stop: reported as such
+            best = -np.inf
+            bt = np.nan
+            bb = -1
+            bk = -1
         dmin[p] = best
         tmin[p] = bt
         bidx[p] = bb
@@ -512,7 +521,8 @@ class NumbaBackend:
                           out["attack"], self.block)
         return out
 
-    def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa):
+    def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
+                          stop_below=None):
         P = len(pa)
         dmin = np.empty(P, np.float32)
         tmin = np.empty(P, np.float32)
@@ -522,5 +532,6 @@ class NumbaBackend:
         bounds, blocks = self._bounds(es)
         with _lock:
             fn(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-               dmin, tmin, bidx, aidx, bounds, blocks, SPHERE_BLOCK)
-        return dmin, tmin, bidx, aidx
+               dmin, tmin, bidx, aidx, bounds, blocks, SPHERE_BLOCK,
+               -np.inf if stop_below is None else np.float64(stop_below))
+        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)

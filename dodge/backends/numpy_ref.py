@@ -66,6 +66,23 @@ def raster_image(spheres: np.ndarray, place: np.ndarray, tab: MaskTables) -> np.
     return image
 
 
+def mark_stopped(out, stop_below):
+    """Apply the ``stop_below`` rule of ``pair_min_distance`` to its four outputs, in place.
+
+    A pair whose minimum distance is below ``stop_below`` (metres) is reported
+    only as such: distance ``-inf``, time NaN, indices -1.  Every back end
+    applies this same rule, so results stay comparable pair by pair.
+    """
+    dmin, tmin, bidx, aidx = out
+    if stop_below is not None and np.isfinite(stop_below):
+        hit = dmin < stop_below
+        dmin[hit] = -np.inf
+        tmin[hit] = np.nan
+        bidx[hit] = -1
+        aidx[hit] = -1
+    return out
+
+
 def _segment_of(t, t0s):
     """Index of the last segment starting at or before ``t`` (0 if ``t`` precedes all)."""
     j = int(np.searchsorted(t0s, t, side="right")) - 1
@@ -111,10 +128,11 @@ class NumpyBackend:
     # ------------------------------------------------------------------ pair_min_distance
     def pair_min_distance(self, att_spheres, att_offsets, edge_spheres, edge_frame_offsets,
                           seg_offsets, seg_edge, seg_t0, seg_f0, seg_rate, seg_placement,
-                          pair_attack):
+                          pair_attack, stop_below=None):
         """Minimum signed sphere distance per pair along its time-warped path (float64 math).
 
         Ties keep the first minimum in (attack sphere, body sphere) order.
+        ``stop_below``: see :func:`mark_stopped` (the exact minimum, then the rule).
         """
         P = len(pair_attack)
         B = edge_spheres.shape[1]
@@ -150,4 +168,5 @@ class NumpyBackend:
                 b = int(np.argmin(dist))  # first minimum
                 if dist[b] < dmin[p]:
                     dmin[p], tmin[p], bidx[p], aidx[p] = dist[b], t, b, k
-        return dmin.astype(np.float32), tmin.astype(np.float32), bidx, aidx
+        return mark_stopped((dmin.astype(np.float32), tmin.astype(np.float32), bidx, aidx),
+                            stop_below)

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..engine.masks import MaskTables
 from . import _opencl_runtime as R
+from .numpy_ref import mark_stopped
 
 __all__ = ["GEOM_DTYPE", "PROGRAMS", "OpenCLBackend", "OpenCLTuning"]
 
@@ -165,7 +166,8 @@ class OpenCLBackend:
         return out
 
     # ------------------------------------------------------------------ pair_min_distance
-    def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa):
+    def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
+                          stop_below=None):
         P = len(pa)
         dmin = np.full(P, np.inf, np.float32)
         tmin = np.full(P, np.nan, np.float32)
@@ -173,7 +175,7 @@ class OpenCLBackend:
         aidx = np.full(P, -1, np.int32)
         B = es.shape[1]
         if P == 0 or len(att) == 0 or B == 0:
-            return dmin, tmin, bidx, aidx
+            return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
         d = self.rt.to_device
         outs = [(h, self.rt.out_buffer(h)) for h in (dmin, tmin, bidx, aidx)]
         L = self.cl.LocalMemory
@@ -181,4 +183,4 @@ class OpenCLBackend:
                 d(sp), d(pa), np.int32(B), *(b for _, b in outs),
                 L(4 * self.wg), L(4 * self.wg), L(4 * self.wg))
         self._run(self._kernel("distance.cl", "pair_min_distance"), P, args, outs)
-        return dmin, tmin, bidx, aidx
+        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)   # exact, then the rule

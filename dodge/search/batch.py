@@ -195,7 +195,8 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
         att32, att_off, engine._spheres, engine._frame_off, sub_off,
         np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),
         seg_f0[sel].astype(np.float32), seg_rate[sel].astype(np.float32),
-        np.ascontiguousarray(seg_place[sel], np.float32), qidx[ii].astype(np.int32))
+        np.ascontiguousarray(seg_place[sel], np.float32), qidx[ii].astype(np.int32),
+        stop_below=cfg.clearance)             # a hit candidate needs no exact distance
     md = md.astype(np.float64)
     Vt = (1.0 - p[ii]) ** 2
     V = cfg.wa * Va[ii] + cfg.wd * md + cfg.wt * Vt
