@@ -7,7 +7,10 @@ of the character idling (5–8 m away, 4–7 m/s, radius 6 cm, like
 :meth:`Engine.dodge_batch` at batch sizes 1, 10, 100, 1,000 and 10,000 next
 to a Python loop over :meth:`Engine.dodge`; the sizes up to ``--n-small``
 run over the same first ``--n-small`` queries (so they compare like with
-like), larger sizes over the first ``size`` queries.  Then the throughput of
+like), larger sizes over the first ``size`` queries; each under the default
+settings (the grid, then every path when all the grid's candidates fail) and
+the paper's grid settings (every path only when the grid has none).  Then the
+throughput of
 :func:`dodge.distributed.dodge_batch` on a ``LocalCluster`` with 1 and 2
 worker processes (one thread each), cluster start and worker warm-up
 excluded, and a check that its result equals the local one.  ``--profile``
@@ -42,14 +45,16 @@ def _graph(args):
 
 
 def _rate(engine, states, attacks, size, n):
-    """Attacks per second of batches of ``size`` over the first ``n`` queries."""
+    """(attacks per second, share safe) of batches of ``size`` over the first ``n`` queries."""
     from ..attacks import AttackBatch
     ab = AttackBatch.from_attacks(attacks[:n])
+    found = 0
     t0 = time.perf_counter()
     for a in range(0, n, size):
         b = min(a + size, n)
-        engine.dodge_batch(states[a:b], AttackBatch(ab.spheres[a:b], ab.counts[a:b]))
-    return n / (time.perf_counter() - t0)
+        found += int(engine.dodge_batch(states[a:b],
+                                        AttackBatch(ab.spheres[a:b], ab.counts[a:b])).found.sum())
+    return n / (time.perf_counter() - t0), found / n
 
 
 def _loop(engine, states, attacks, n):
@@ -124,6 +129,11 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, default=500, help="queries per cluster task")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--profile", action="store_true", help="stage times and cProfile of 1,000")
+    ap.add_argument("--configs", nargs="+", default=["default", "grid"],
+                    choices=["default", "grid"],
+                    help="search settings: 'default' (grid, full enumeration when all of the "
+                         "grid's candidates fail) and 'grid' (the paper's: full enumeration "
+                         "only when the grid has none)")
     args = ap.parse_args(argv)
 
     g, path = _graph(args)
@@ -135,25 +145,31 @@ def main(argv=None) -> int:
           f"{time.perf_counter() - t0:.1f} s; {os.cpu_count()} CPUs")
     avail = available_backends()
     backends = args.backends or [b for b in ("numba", "opencl", "numpy") if avail.get(b) == ""]
-    print(f"\n{'back end':<8s} {'batch size':>10s} {'queries':>8s} {'attacks/s':>10s} "
-          f"{'x loop':>7s}")
+    from ..search.config import SearchConfig
+    configs = {"default": SearchConfig(), "grid": SearchConfig(fallback="on_empty")}
+    print(f"\n{'settings':<8s} {'back end':<8s} {'batch size':>10s} {'queries':>8s} "
+          f"{'attacks/s':>10s} {'x loop':>7s}  safe")
     best = {}
-    for be in backends:
-        eng = Engine(g, backend=be)
-        small = args.numpy_n if be == "numpy" else args.n_small
-        nloop = min(args.loop, small)
-        loop = _loop(eng, states, balls, nloop)
-        print(f"{be:<8s} {'loop':>10s} {nloop:8d} {loop:10,.0f} {1.0:7.1f}", flush=True)
-        for size in args.sizes:
-            if be == "numpy" and size > args.numpy_max:
-                print(f"{be:<8s} {size:10,d}  skipped (--numpy-max {args.numpy_max})")
-                continue
-            n = max(size, small)
-            rate = _rate(eng, states, balls, size, n)
-            best[be] = max(best.get(be, 0.0), rate)
-            print(f"{be:<8s} {size:10,d} {n:8d} {rate:10,.0f} {rate / loop:7.1f}", flush=True)
-        if args.profile and be == backends[0]:
-            _profile(eng, states, balls, min(1000, n_all))
+    for cname in args.configs:
+        for be in backends:
+            eng = Engine(g, backend=be, config=configs[cname])
+            small = args.numpy_n if be == "numpy" else args.n_small
+            nloop = min(args.loop, small)
+            loop = _loop(eng, states, balls, nloop)
+            print(f"{cname:<8s} {be:<8s} {'loop':>10s} {nloop:8d} {loop:10,.0f} {1.0:7.1f}",
+                  flush=True)
+            for size in args.sizes:
+                if be == "numpy" and size > args.numpy_max:
+                    print(f"{cname:<8s} {be:<8s} {size:10,d}  skipped (--numpy-max "
+                          f"{args.numpy_max})")
+                    continue
+                n = max(size, small)
+                rate, safe = _rate(eng, states, balls, size, n)
+                best[cname, be] = max(best.get((cname, be), 0.0), rate)
+                print(f"{cname:<8s} {be:<8s} {size:10,d} {n:8d} {rate:10,.0f} {rate / loop:7.1f}"
+                      f"  {safe:.1%}", flush=True)
+            if args.profile and be == backends[0]:
+                _profile(eng, states, balls, min(1000, n_all))
     if args.workers:
         be = "numba" if "numba" in backends else backends[0]
         n = args.cluster_n
@@ -172,7 +188,8 @@ def main(argv=None) -> int:
         finally:
             if tmp:
                 os.unlink(tmp)
-    goal = max(best.values()) if best else 0.0
-    print(f"\nbest batch throughput {goal:,.0f} attacks/s (issue 6 goal: 10,000 with the grid, "
-          f">= 20x the loop)")
+    print()
+    for (cname, be), rate in best.items():
+        print(f"best batch throughput, {cname} settings, {be}: {rate:,.0f} attacks/s")
+    print("(issue 6 goal: 10,000 attacks/s with the grid, >= 20x the loop)")
     return 0

@@ -22,7 +22,7 @@ from ..attack import Attack, validate_attack_array
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from . import timing as TM
 from .config import SearchConfig
-from .grid import grid_candidates, grid_path_table
+from .grid import grid_candidates, grid_candidates_batch, grid_path_table
 from .paths import PathTable, enumerate_paths
 from .prepare import prepare_batch
 from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish
@@ -148,7 +148,8 @@ class Engine:
                       dodge_off=self._dodge_t[:, col])
         plain_until = float(q["att"][-1, 4]) - lead + 1.0 / self.fps
         return enumerate_paths(a, self.fps, q["node"], cfg.horizon, plain=True, dodge=True,
-                               max_paths=cfg.max_paths, timing=timing, plain_until=plain_until)
+                               max_paths=cfg.max_paths, timing=timing, plain_until=plain_until,
+                               dur=self.dur, edge_end=self._edge_end)
 
     # ------------------------------------------------------------------ search
     def dodge(self, state: State, attack, exhaustive: bool = False) -> DodgeResult:
@@ -192,13 +193,7 @@ class Engine:
             raise (ValueError(str(e).removeprefix("query 0: ")) if n == 1 else e) from None
         ms["prepare"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
-        tables, src = [], np.zeros(n, np.int8)
-        for i, q in enumerate(qs):
-            tab, source = self.candidates(q, exhaustive)
-            tables.append(tab)
-            src[i] = SOURCES.index(source)
-        table = PathTable.concat(tables)
-        qidx = np.repeat(np.arange(n), [t_.n_paths for t_ in tables])
+        table, qidx, src = self._candidates_batch(qs, exhaustive)
         ms["candidates"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         rows = np.arange(n)
@@ -219,6 +214,38 @@ class Engine:
                 out.source[redo] = 1
         ms["evaluation"] = (time.perf_counter() - t) * 1e3
         return finish(out)
+
+    def _candidates_batch(self, qs, exhaustive):
+        """:meth:`candidates` of every query: ``(table, qidx, source codes)``.
+
+        The grid lookups run in one numba call; queries without grid
+        candidates enumerate.  The table holds each query's candidates in the
+        order :meth:`candidates` gives them, queries in order.
+        """
+        cfg = self.config
+        n = len(qs)
+        src = np.full(n, SOURCES.index("exhaustive" if exhaustive else "full"), np.int8)
+        counts = np.zeros(n, np.int64)
+        tables, owners = [], []
+        if not exhaustive and cfg.use_grid and self._has_grid and n:
+            ids, counts = grid_candidates_batch(self.graph.arrays, [q["node"] for q in qs],
+                                                [q["att"] for q in qs], cfg.grid)
+            if ids.size:
+                tables.append(self._gpaths.take(ids))
+                owners.append(np.repeat(np.arange(n), counts))
+            src[counts > 0] = SOURCES.index("grid")
+        for i in np.nonzero(counts == 0)[0]:
+            tab = self.enumerate(qs[i])
+            tables.append(tab)
+            owners.append(np.full(tab.n_paths, i, np.int64))
+        if not tables:
+            return PathTable.concat([]), np.zeros(0, np.int64), src
+        table = PathTable.concat(tables)
+        qidx = np.concatenate(owners)
+        if len(tables) > 1:                  # grid block first, then the enumerated queries
+            order = np.argsort(qidx, kind="stable")
+            table, qidx = table.take(order), qidx[order]
+        return table, qidx, src
 
     def result(self, out: BatchResult, i: int) -> DodgeResult:
         """Row ``i`` of a :class:`BatchResult` as a :class:`DodgeResult`."""

@@ -229,3 +229,40 @@ def grid_candidates(a, node: int, att_node: np.ndarray, grid: GridConfig) -> np.
     c = lo + j
     co = a["grid_cell_offsets"]
     return a["grid_cell_paths"][co[c]:co[c + 1]]
+
+
+@nb.njit(cache=True)
+def _touched_nearest_batch(att, att_off, nodes, node_offsets, cells, cell, half, nx, ny, out):
+    """:func:`_touched_nearest` for every query: ``out[i]`` global cell row or -1."""
+    for i in range(nodes.shape[0]):
+        lo = node_offsets[nodes[i]]
+        hi = node_offsets[nodes[i] + 1]
+        j = _touched_nearest(att[att_off[i]:att_off[i + 1]], cells[lo:hi], cell, half, nx, ny)
+        out[i] = lo + j if j >= 0 else -1
+
+
+def grid_candidates_batch(a, nodes, atts, grid: GridConfig):
+    """:func:`grid_candidates` for many queries at once.
+
+    ``nodes (n,)`` int, ``atts`` a list of ``(K_i, 5)`` attack arrays (node
+    frames).  Returns ``(ids, counts)``: the global path ids of all queries'
+    candidates concatenated in query order, and ``(n,)`` how many each has.
+    """
+    nodes = np.asarray(nodes, np.int64)
+    n = nodes.shape[0]
+    if n == 0:
+        return np.zeros(0, np.int32), np.zeros(0, np.int64)
+    att = np.ascontiguousarray(np.concatenate(atts), np.float64)
+    att_off = np.zeros(n + 1, np.int64)
+    np.cumsum([len(x) for x in atts], out=att_off[1:])
+    c = np.empty(n, np.int64)
+    _touched_nearest_batch(att, att_off, nodes, a["grid_node_offsets"], a["grid_cells"],
+                           grid.cell, grid.half_extent, grid.nx, grid.ny, c)
+    co = a["grid_cell_offsets"].astype(np.int64)
+    ok = c >= 0
+    start = np.where(ok, co[np.maximum(c, 0)], 0)
+    counts = np.where(ok, co[np.maximum(c, 0) + 1] - start, 0)
+    offs = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=offs[1:])
+    src = np.repeat(start - offs[:-1], counts) + np.arange(offs[-1])
+    return a["grid_cell_paths"][src], counts

@@ -25,6 +25,7 @@ and removes duplicate candidates (``dedupe=False`` gives every route).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba as nb
 import numpy as np
@@ -65,15 +66,21 @@ class PathTable:
     def path(self, k: int) -> np.ndarray:
         return self.edges[self.offsets[k]:self.offsets[k + 1]]
 
+    @cached_property
+    def lengths(self) -> np.ndarray:
+        """``(P,)`` int64 edges per path (computed once: grids take from one big table)."""
+        return np.diff(self.offsets).astype(np.int64)
+
     def take(self, idx) -> "PathTable":
         idx = np.asarray(idx, np.int64)
-        lens = np.diff(self.offsets)[idx]
-        offs = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+        lens = self.lengths[idx]
+        offs = np.zeros(len(idx) + 1, np.int64)
+        np.cumsum(lens, out=offs[1:])
         src = np.repeat(self.offsets[idx].astype(np.int64) - offs[:-1], lens) + np.arange(offs[-1])
-        edges = self.edges[src]
-        return PathTable(offs.astype(np.int32), edges.astype(np.int32), self.start_node[idx], self.dodge_edge[idx],
-                         self.t_pre[idx], self.s_up[idx], self.s_down[idx], self.prefix[idx],
-                         self.total[idx], self.truncated)
+        return PathTable(offs.astype(np.int32), self.edges[src].astype(np.int32),
+                         self.start_node[idx], self.dodge_edge[idx], self.t_pre[idx],
+                         self.s_up[idx], self.s_down[idx], self.prefix[idx], self.total[idx],
+                         self.truncated)
 
     @staticmethod
     def concat(tables) -> "PathTable":
@@ -258,8 +265,8 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
     return count, False
 
 
-def _run_dfs(a, dur, fps, node, horizon, plain, dodge, max_depth, cap, dedupe, quant_m,
-             quant_yaw, timing, plain_until):
+def _run_dfs(a, dur, edge_end, fps, node, horizon, plain, dodge, max_depth, cap, dedupe,
+             quant_m, quant_yaw, timing, plain_until):
     """One DFS with output buffers for ``cap`` paths: ``(count, truncated, buffers)``."""
     o_edges = np.empty((cap, max_depth), np.int32)
     o_len = np.empty(cap, np.int32)
@@ -276,7 +283,7 @@ def _run_dfs(a, dur, fps, node, horizon, plain, dodge, max_depth, cap, dedupe, q
                                 "dodge_off"))
     t_plain = float(horizon if plain_until is None else min(horizon, plain_until))
     n, trunc = _dfs(np.int32(node), a["out_offsets"], a["out_edges"], a["edge_dst"], dur,
-                    a["edge_dodge"], a["edge_flags"], a["edge_end"].astype(np.float64),
+                    a["edge_dodge"], a["edge_flags"], edge_end,
                     float(horizon), int(max_depth), int(cap), bool(plain), bool(dodge),
                     bool(dedupe), float(fps), float(quant_m), float(quant_yaw), seen,
                     t_plain, float(target), float(lead_fast), float(lead_slow), float(p_min),
@@ -287,20 +294,26 @@ def _run_dfs(a, dur, fps, node, horizon, plain, dodge, max_depth, cap, dedupe, q
 
 def enumerate_paths(graph_arrays, fps, node, horizon=2.0, plain=True, dodge=True,
                     max_depth=32, max_paths=20000, dedupe=True, quant_m=0.05,
-                    quant_yaw=np.radians(5.0), timing=None, plain_until=None) -> PathTable:
+                    quant_yaw=np.radians(5.0), timing=None, plain_until=None, dur=None,
+                    edge_end=None) -> PathTable:
     """All paths from ``node`` within ``horizon`` seconds (see module docstring).
 
     ``graph_arrays`` is ``MotionGraph.arrays``.  Dodge paths end at their
     first dodge edge, which must start before the horizon; plain paths end
     at the first edge that reaches the horizon.  At most ``max_paths``
-    (``PathTable.truncated`` tells) and ``max_depth`` edges.
+    (``PathTable.truncated`` tells) and ``max_depth`` edges.  ``dur`` (E,)
+    seconds and ``edge_end`` (E, 3) float64 may be passed precomputed (the
+    engine does, per query).
     """
     a = graph_arrays
-    dur = np.diff(a["frame_offsets"]).astype(np.float64) / float(fps)
+    if dur is None:
+        dur = np.diff(a["frame_offsets"]).astype(np.float64) / float(fps)
+    if edge_end is None:
+        edge_end = a["edge_end"].astype(np.float64)
     cap = min(int(max_paths), 1024)      # small buffers first; grow if they overflow
     while True:
-        n, trunc, bufs = _run_dfs(a, dur, fps, node, horizon, plain, dodge, max_depth, cap, dedupe,
-                                  quant_m, quant_yaw, timing, plain_until)
+        n, trunc, bufs = _run_dfs(a, dur, edge_end, fps, node, horizon, plain, dodge, max_depth,
+                                  cap, dedupe, quant_m, quant_yaw, timing, plain_until)
         if not trunc or cap >= max_paths:
             break
         cap = min(int(max_paths), cap * 8)

@@ -17,25 +17,69 @@ import numpy as np
 from .. import transform2d as T2
 
 
+@nb.njit(cache=True, inline="always")
+def _sphere_min(att, k, body, q):
+    """Distance of attack sphere ``k`` to the nearest body sphere of query ``q``."""
+    best = np.inf
+    for b in range(body.shape[1]):
+        d = math.sqrt((att[k, 0] - body[q, b, 0]) ** 2 + (att[k, 1] - body[q, b, 1]) ** 2
+                      + (att[k, 2] - body[q, b, 2]) ** 2) - att[k, 3] - body[q, b, 3]
+        if d < best:
+            best = d
+    return best
+
+
 @nb.njit(cache=True)
 def _closest(att, att_off, body):
     """Per query: index (global row) of the attack sphere nearest the body, and the distance.
 
-    ``att (NA, 5)`` node frame; ``body (n, B, 4)`` node frame.
+    ``att (NA, 5)`` node frame; ``body (n, B, 4)`` node frame.  The first
+    nearest sphere in row order on ties.  Spheres whose distance to the body's
+    bounding sphere (a lower bound) exceeds the best so far are skipped, the
+    most promising one being measured first; the result is the exhaustive one.
     """
     n = att_off.shape[0] - 1
+    B = body.shape[1]
     kbest = np.empty(n, np.int64)
     dbest = np.empty(n)
     for q in range(n):
-        best = np.inf
-        kb = att_off[q]
-        for k in range(att_off[q], att_off[q + 1]):
-            for b in range(body.shape[1]):
-                d = math.sqrt((att[k, 0] - body[q, b, 0]) ** 2 + (att[k, 1] - body[q, b, 1]) ** 2
-                              + (att[k, 2] - body[q, b, 2]) ** 2) - att[k, 3] - body[q, b, 3]
-                if d < best:
-                    best = d
-                    kb = k
+        k0 = att_off[q]
+        k1 = att_off[q + 1]
+        kbest[q] = k0
+        dbest[q] = np.inf
+        if k1 == k0 or B == 0:
+            continue
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for b in range(B):
+            cx += body[q, b, 0]
+            cy += body[q, b, 1]
+            cz += body[q, b, 2]
+        cx /= B
+        cy /= B
+        cz /= B
+        R = 0.0
+        for b in range(B):
+            R = max(R, math.sqrt((body[q, b, 0] - cx) ** 2 + (body[q, b, 1] - cy) ** 2
+                                 + (body[q, b, 2] - cz) ** 2) + body[q, b, 3])
+        R = R * (1.0 + 1e-9) + 1e-9
+        lbs = np.empty(k1 - k0)
+        kstar = k0
+        for k in range(k0, k1):
+            lbs[k - k0] = math.sqrt((att[k, 0] - cx) ** 2 + (att[k, 1] - cy) ** 2
+                                    + (att[k, 2] - cz) ** 2) - att[k, 3] - R
+            if lbs[k - k0] < lbs[kstar - k0]:
+                kstar = k
+        best = _sphere_min(att, kstar, body, q)
+        kb = kstar
+        for k in range(k0, k1):
+            if k == kstar or lbs[k - k0] > best + 1e-9:
+                continue
+            d = _sphere_min(att, k, body, q)
+            if d < best or (d == best and k < kb):
+                best = d
+                kb = k
         kbest[q] = kb
         dbest[q] = best
     return kbest, dbest
