@@ -258,10 +258,11 @@ def grid_candidates_batch(a, nodes, atts, grid: GridConfig):
     c = np.empty(n, np.int64)
     _touched_nearest_batch(att, att_off, nodes, a["grid_node_offsets"], a["grid_cells"],
                            grid.cell, grid.half_extent, grid.nx, grid.ny, c)
-    co = a["grid_cell_offsets"].astype(np.int64)
+    co = a["grid_cell_offsets"]                    # large: index it, never convert it whole
     ok = c >= 0
-    start = np.where(ok, co[np.maximum(c, 0)], 0)
-    counts = np.where(ok, co[np.maximum(c, 0) + 1] - start, 0)
+    cc = np.maximum(c, 0)
+    start = np.where(ok, co[cc].astype(np.int64), 0)
+    counts = np.where(ok, co[cc + 1].astype(np.int64) - start, 0)
     offs = np.zeros(n + 1, np.int64)
     np.cumsum(counts, out=offs[1:])
     src = np.repeat(start - offs[:-1], counts) + np.arange(offs[-1])
