@@ -158,7 +158,8 @@ class Sweep(AttackBatch):
 
     def __init__(self, spheres, counts, axes, name: str = "sweep"):
         super().__init__(spheres, counts, name=name)
-        ax = {k: np.asarray(axes[k], np.float32).reshape(-1) for k in ("azimuth", "height", "speed")}
+        ax = {k: np.asarray(axes[k], np.float32).reshape(-1)
+              for k in ("azimuth", "height", "speed")}
         A, H, S = (ax[k].size for k in ("azimuth", "height", "speed"))
         if A * H * S != len(self):
             raise ValueError(f"{name}: {len(self)} attacks but the axes give {A}·{H}·{S} = "

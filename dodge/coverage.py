@@ -136,7 +136,8 @@ def write_coverage(table: dict, out, title: str | None = None, info: dict | None
                mean_vd_m=_json_num(table["mean_vd"]),
                overall=dict(queries=int(n.sum()), safe=int(table["dodged"].sum()),
                             share_safe=float(table["dodged"].sum() / max(n.sum(), 1))))
-    text = "{\n" + ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in doc.items()) + "\n}\n"
+    body = ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in doc.items())
+    text = "{\n" + body + "\n}\n"
     atomic_write(js, lambda tmp: Path(tmp).write_text(text))
     return png, js
 

@@ -31,7 +31,8 @@ def graph_for(motion_set_factory, key: dict, rebuild=False, progress=True, graph
     from .graph.io import load_graph
     from .search.grid import build_grids
     from .errors import GraphFileError
-    h = hashlib.sha256(json.dumps(dict(key, version=__version__), sort_keys=True).encode()).hexdigest()[:16]
+    text = json.dumps(dict(key, version=__version__), sort_keys=True)
+    h = hashlib.sha256(text.encode()).hexdigest()[:16]
     path = cache_dir() / f"graph-{h}.dodge"
     if path.exists() and not rebuild:
         try:

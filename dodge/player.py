@@ -79,7 +79,8 @@ class Player:
             seg = res.segments
             fps = self.graph.fps
             self.rate = float(seg["rate"][0] / fps)
-            self.queue = [(int(e), float(r / fps)) for e, r in zip(seg["edge"][1:], seg["rate"][1:])]
+            self.queue = [(int(e), float(r / fps))
+                          for e, r in zip(seg["edge"][1:], seg["rate"][1:])]
         return res
 
     def pose(self) -> np.ndarray:

@@ -39,6 +39,25 @@ def test_batch_equals_single(boxing_graph, batch_queries, backend):
     assert out.found.sum() > 0
 
 
+def test_blocks_give_the_same_result(boxing_graph, batch_queries):
+    """A batch run block by block (bounded memory) equals the batch run in one block."""
+    from dodge.distributed import results_equal
+    from dodge.search.state import State
+    states, balls = batch_queries
+    eng = Engine(boxing_graph, backend="numba")
+    whole = eng.dodge_batch(states, balls, block=len(states))
+    for blk in (1, 7, 128):
+        parts = eng.dodge_batch(states, balls, block=blk)
+        assert results_equal(parts, whole), blk
+    assert eng.max_block >= 1024
+    bad = list(states)
+    bad[130] = State(10 ** 6, 0.0)
+    with pytest.raises(ValueError, match=r"^query 130: State.edge"):
+        eng.dodge_batch(bad, balls, block=128)
+    with pytest.raises(ValueError, match="block"):
+        eng.dodge_batch(states, balls, block=0)
+
+
 def test_attack_batch_validation_and_io(tmp_path):
     good = np.zeros((3, 4, 5), np.float32)
     good[..., 3] = 0.1

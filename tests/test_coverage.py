@@ -72,8 +72,8 @@ def test_punches_come_at_the_defender(boxing_set):
         # heights as captured
         clip = boxing_set.clip(a.clip)
         f0 = int(np.floor(a.start * clip.fps))
-        assert fist[0, 1] == pytest.approx(clip.positions()[f0, clip.skeleton.index(a.joints[0]), 1],
-                                           abs=1e-5)
+        joint = clip.skeleton.index(a.joints[0])
+        assert fist[0, 1] == pytest.approx(clip.positions()[f0, joint, 1], abs=1e-5)
     only = punches(boxing_set, subtypes={acts[0].subtype})
     assert 0 < len(only) <= len(ps)
     with pytest.raises(ValueError, match="no attack annotations"):

@@ -312,8 +312,8 @@ def test_empty_motion():
     cases = [(head + ["MOTION"], False), (head + ["MOTION", "Frames: 0", "Frame Time: 0.1"], False),
              (head + ["MOTION", "Frames: 2", "Frame Time: 0.1"], False),
              (head + ["MOTION", "Frames: 2", "Frame Time: 0.1", "", "   ", "\t"], False),
-             (head + ["MOTION", "", "", "Frames: 1", "", "Frame Time: 0.1", "", "0 1 2 3 4 5 6 7 8"],
-              True),
+             (head + ["MOTION", "", "", "Frames: 1", "", "Frame Time: 0.1", "",
+                      "0 1 2 3 4 5 6 7 8"], True),
              (head + ["motion", "frames: 1", "frame time: 0.1", "0 1 2 3 4 5 6 7 8"], True),
              (head, False), (["HIERARCHY"], False), ([""], False), (["MOTION"], False)]
     for lines, loads in cases:

@@ -131,7 +131,8 @@ def test_random_walk_has_no_pops(boxing_graph, boxing_set):
     jump = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max(axis=1)  # (F-1,) metres
     bounds = np.cumsum(g.edge_nframes[ids])[:-1] - 1        # frame before each boundary
     at_bound = jump[bounds]
-    src = max(np.linalg.norm(np.diff(c.positions(), axis=0), axis=-1).max() for c in boxing_set.clips)
+    src = max(np.linalg.norm(np.diff(c.positions(), axis=0), axis=-1).max()
+              for c in boxing_set.clips)
     print(f"boundary jumps: median {np.median(at_bound) * 100:.2f} cm, p95 "
           f"{np.percentile(at_bound, 95) * 100:.2f} cm, max {at_bound.max() * 100:.2f} cm; "
           f"largest source frame-to-frame jump {src * 100:.2f} cm")
@@ -236,7 +237,8 @@ def test_other_real_data_builds_and_dodges(mocap):
     from dodge.search.engine import Engine
     from dodge.search.grid import build_grids
     from dodge.demo import random_queries
-    ms = load_motion_set([mocap / "cmu-76-avoid" / "76_03.bvh", mocap / "cmu-77-duck" / "77_09.bvh"],
+    ms = load_motion_set([mocap / "cmu-76-avoid" / "76_03.bvh",
+                          mocap / "cmu-77-duck" / "77_09.bvh"],
                          annotations=[mocap / "cmu-76-avoid" / "annotations.json",
                                       mocap / "cmu-77-duck" / "annotations.json"],
                          scale=0.05644, fps=60, mirror=True, retarget_to="first")

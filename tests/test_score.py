@@ -65,7 +65,8 @@ def test_idle_states_stand_at_the_origin_facing_z(boxing_graph):
         s.check(boxing_graph)
         assert a["edge_dodge"][s.edge] < 0 and a["edge_attack"][s.edge] < 0
         row = a["frame_offsets"][s.edge] + round(s.time * boxing_graph.fps)
-        g = ground_frames(a["frame_root"][row:row + 1].astype(np.float64), a["frame_rot"][row:row + 1, 0])
+        g = ground_frames(a["frame_root"][row:row + 1].astype(np.float64),
+                          a["frame_rot"][row:row + 1, 0])
         world = T2.compose(np.array(s.transform), g[0])
         np.testing.assert_allclose(world, 0.0, atol=1e-9)
 

@@ -45,7 +45,8 @@ def capsule_hit_distance(clip, att):
         p = sk.parents[j]
         a, b = P[:, p], P[:, j]
         ab = b - a
-        t = np.clip(np.sum((att[:, :3] - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12), 0, 1)
+        t = np.clip(np.sum((att[:, :3] - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12),
+                    0, 1)
         d = np.linalg.norm(att[:, :3] - (a + t[:, None] * ab), axis=-1) - _radius(sk.names[p])
         best = min(best, float(np.min(d - att[:, 3])))
     h = sk.index("Head")
@@ -140,7 +141,8 @@ def test_default_search_finds_what_exhaustive_finds(results, exhaustive):
 
 @pytest.mark.parametrize("align", ["arrival", "start"])
 def test_alignment_moment_is_met_within_a_frame(boxing_graph, align):
-    """Where a dodge is found, the synthesised motion is at the dodge's alignment pose at t_align."""
+    """Where a dodge is found, the synthesised motion is at the dodge's alignment pose at
+    t_align."""
     g = boxing_graph
     eng = Engine(g, backend="numba", config=SearchConfig(align=align))
     rng = np.random.default_rng(5)
@@ -174,8 +176,9 @@ def test_alignment_moment_is_met_within_a_frame(boxing_graph, align):
         sp = clip.positions()
         rel = sp - sp[:, :1]
         # compare poses relative to the root, ignoring heading: use heights and radial distances
-        d = np.abs(np.linalg.norm(rel[:, :, [0, 2]], axis=-1) - np.linalg.norm(ref[:, [0, 2]], axis=-1)).mean(1) \
-            + np.abs(rel[:, :, 1] - ref[:, 1]).mean(1)
+        radial = (np.linalg.norm(rel[:, :, [0, 2]], axis=-1)
+                  - np.linalg.norm(ref[:, [0, 2]], axis=-1))
+        d = np.abs(radial).mean(1) + np.abs(rel[:, :, 1] - ref[:, 1]).mean(1)
         k = int(np.argmin(d))
         assert abs(k / g.fps - r.t_align) <= 1.0 / g.fps + 1e-6, (k / g.fps, r.t_align, r.p)
         assert abs(r.t_dodge - r.t_align) <= 0.5 / g.fps + 1e-6

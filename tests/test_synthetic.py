@@ -174,7 +174,7 @@ def test_guard_between_actions(takes):
             assert b.t0 - a.t1 >= 0.5 - 1e-9, (a.kind, b.kind)
         ranges = sorted((x["start"], x["end"]) for x in
                         t.annotations["dodges"] + t.annotations["attacks"])
-        for (s0, e0), (s1, e1) in itertools.pairwise(ranges):
+        for (_s0, e0), (s1, _e1) in itertools.pairwise(ranges):
             assert s1 - e0 > 0.5
 
 

@@ -92,7 +92,7 @@ def _first(bad) -> str:
 
 
 def _f32(fn, name, a, shape, limit=MAX_COORD):
-    """Float input → C-contiguous float32, finite and within ±limit (inf allowed if limit is None)."""
+    """Float input → C-contiguous float32, finite and within ±limit (inf allowed if None)."""
     arr = _arr(fn, name, a, shape, "f", np.float32)
     out = np.ascontiguousarray(arr, dtype=np.float32)
     bad = np.isnan(out) if limit is None else ~(np.abs(out) <= limit)

@@ -70,7 +70,8 @@ def bench_distance(positions_list, backends=("numpy", "numba"), K: int = 20,
                 diff = max(diff, float(np.abs(D - ref[key]).max()))
             if max_pairs is not None and pairs >= max_pairs:
                 break
-        rows.append({"name": name, "pairs": pairs, "seconds": secs, "ns_per_pair": secs / pairs * 1e9,
+        rows.append({"name": name, "pairs": pairs, "seconds": secs,
+                     "ns_per_pair": secs / pairs * 1e9,
                          "max_abs_diff_m": diff if rows else 0.0})
     rng = np.random.default_rng(seed)
     a = rng.integers(0, len(clips), naive_pairs)

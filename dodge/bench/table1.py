@@ -47,7 +47,8 @@ def main(argv=None) -> int:
     ap.add_argument("--backends", nargs="+", default=None)
     args = ap.parse_args(argv)
     box = _mocap(args.mocap) / "cmu-boxing"
-    ms = load_motion_set([box / "box-1.bvh", box / "box-2.bvh"], annotations=box / "annotations.json",
+    ms = load_motion_set([box / "box-1.bvh", box / "box-2.bvh"],
+                         annotations=box / "annotations.json",
                          scale=0.01, mirror=True, retarget_to="box-1")
     g = build_graph(ms)
     build_grids(g)
@@ -80,7 +81,8 @@ def main(argv=None) -> int:
                 if not len(r):
                     continue
                 print(f"{sname:<17s} {be:<7s} {label:<10s} {len(r):7d} {np.median(r[:, 0]):9.2f} "
-                      f"{np.percentile(r[:, 0], 95):7.2f} {r[:, 1].mean():6.1f} {r[:, 2].mean():6.1f} "
+                      f"{np.percentile(r[:, 0], 95):7.2f} {r[:, 1].mean():6.1f} "
+                      f"{r[:, 2].mean():6.1f} "
                       f"{r[:, 3].mean():6.1f} {int(r[:, 4].sum()):5d}")
     print("paper (Pentium 4 + GeForce FX5700): in grid 14 ms, 5 -> 3 candidates; "
           "not found 225 ms, 100 -> 70 candidates")

@@ -331,7 +331,8 @@ def synthetic_boxer_clips(seed: int = 0, fps: float = 60, config: SyntheticConfi
         ``cross``) with the striking hand and forearm.
     """
     takes = synthetic_takes(seed, fps, config)
-    about = (f"Synthetic shadow-boxing made by dodge.datasets.synthetic_boxer_clips(seed={int(seed)}, "
+    about = ("Synthetic shadow-boxing made by dodge.datasets.synthetic_boxer_clips("
+             f"seed={int(seed)}, "
              f"fps={fps:g}). Dodge ranges run from the moment the body starts to move away "
              "(start) to the moment it is furthest away (end); notes give the head's measured "
              "displacement. Attack ranges run from the start of a punch to its full extension. "

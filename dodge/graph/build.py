@@ -168,7 +168,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     n_found = int(ok.sum())
     keep = _cap_transitions(t_ca, t_i, t_cb, t_j, t_dist, cfg.max_out, cfg.max_in,
                             max(1, int(round(cfg.neighbourhood_s * fps))))
-    t_ca, t_i, t_cb, t_j, t_dist, t_align = (x[keep] for x in (t_ca, t_i, t_cb, t_j, t_dist, t_align))
+    t_ca, t_i, t_cb, t_j, t_dist, t_align = (x[keep] for x in
+                                             (t_ca, t_i, t_cb, t_j, t_dist, t_align))
 
     # 2. nodes
     max_len = int(round(cfg.max_edge_s * fps)) if cfg.max_edge_s > 0 else 0
@@ -327,7 +328,8 @@ def _cap_transitions(ca, i, cb, j, dist, max_out, max_in, radius):
     for k in order:
         ko = (int(ca[k]), int(i[k]) // radius)
         ki = (int(cb[k]), int(j[k]) // radius)
-        if (max_out and out_used.get(ko, 0) >= max_out) or (max_in and in_used.get(ki, 0) >= max_in):
+        if ((max_out and out_used.get(ko, 0) >= max_out)
+                or (max_in and in_used.get(ki, 0) >= max_in)):
             continue
         keep[k] = True
         out_used[ko] = out_used.get(ko, 0) + 1

@@ -146,7 +146,8 @@ class MotionGraph:
             raise ValueError(f"edge_ids must be integers, got {ids.dtype}")
         bad = np.nonzero((ids < 0) | (ids >= self.n_edges))[0]
         if bad.size:
-            raise ValueError(f"edge_ids[{bad[0]}] = {ids[bad[0]]} is not an edge (0..{self.n_edges - 1})")
+            raise ValueError(f"edge_ids[{bad[0]}] = {ids[bad[0]]} is not an edge "
+                             f"(0..{self.n_edges - 1})")
         src, dst = self.arrays["edge_src"], self.arrays["edge_dst"]
         brk = np.nonzero(dst[ids[:-1]] != src[ids[1:]])[0]
         if brk.size:

@@ -231,7 +231,7 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     out.t_dodge[r] = np.where(table.dodge_edge[bk] >= 0, dwin[bk, col], np.nan)
     # chosen paths and timelines
     out.seg.setdefault("chosen", {})
-    for j, (row, k) in enumerate(zip(r, bk)):
+    for row, k in zip(r, bk):
         s0, s1 = seg_off[k], seg_off[k + 1]
         out.seg["chosen"][int(row)] = dict(
             path=table.path(int(k)).copy(), edge=seg_edge[s0:s1].copy(), t0=seg_t0[s0:s1].copy(),

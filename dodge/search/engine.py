@@ -12,6 +12,7 @@ go straight to the implementation.
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -30,6 +31,11 @@ from .result import DodgeResult
 from .state import State, initial_state
 
 __all__ = ["Engine"]
+
+
+def _add_ms(ms: dict, key: str, t0: float) -> None:
+    """Add the milliseconds since ``t0`` to ``ms[key]`` (stage times add up over blocks)."""
+    ms[key] = ms.get(key, 0.0) + (time.perf_counter() - t0) * 1e3
 
 
 def _attack_rows(attacks):
@@ -168,17 +174,22 @@ class Engine:
         res.stage_ms = ms
         return res
 
-    def dodge_batch(self, states, attacks, exhaustive: bool = False, _ms=None) -> BatchResult:
+    #: queries that go through the stages together (one launch per kernel); a larger
+    #: batch runs block by block, which bounds memory (about 15 kB per query in flight)
+    #: and keeps the working set in cache.  Results do not depend on it.
+    max_block = 2048
+
+    def dodge_batch(self, states, attacks, exhaustive: bool = False, _ms=None,
+                    block: int | None = None) -> BatchResult:
         """Search for many (state, attack) queries at once; results as :class:`BatchResult`.
 
         ``states`` is a sequence of :class:`State`; ``attacks`` a sequence of
         :class:`~dodge.Attack` / ``(K, 5)`` arrays, or an
-        :class:`~dodge.attacks.AttackBatch`.  The candidates of the whole
-        batch go through each stage with one launch per kernel (two rounds
-        where grid queries fall back to the full enumeration).  Identical to
-        calling :meth:`dodge` one by one.
+        :class:`~dodge.attacks.AttackBatch`.  The candidates of a block of up
+        to ``block`` queries (default :attr:`max_block`) go through each stage
+        with one launch per kernel (two rounds where grid queries fall back to
+        the full enumeration).  Identical to calling :meth:`dodge` one by one.
         """
-        cfg = self.config
         ms = {} if _ms is None else _ms
         t = time.perf_counter()
         atts = _attack_rows(attacks)
@@ -186,15 +197,35 @@ class Engine:
         if len(states) != len(atts):
             raise ValueError(f"dodge_batch: {len(states)} states but {len(atts)} attacks")
         n = len(states)
+        blk = int(self.max_block if block is None else block)
+        if blk < 1:
+            raise ValueError(f"dodge_batch: block must be >= 1, got {block}")
+        _add_ms(ms, "prepare", t)
+        if n <= blk:
+            return self._dodge_block(states, atts, exhaustive, ms, 0)
+        from ..distributed import merge
+        return merge([self._dodge_block(states[a:a + blk], atts[a:a + blk], exhaustive, ms, a)
+                      for a in range(0, n, blk)])
+
+    def _dodge_block(self, states, atts, exhaustive, ms, first) -> BatchResult:
+        """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages)."""
+        cfg = self.config
+        n = len(states)
         out = BatchResult.empty(n)
+        t = time.perf_counter()
         try:
             qs = prepare_batch(self, states, atts)
         except ValueError as e:
-            raise (ValueError(str(e).removeprefix("query 0: ")) if n == 1 else e) from None
-        ms["prepare"] = (time.perf_counter() - t) * 1e3
+            msg = str(e)
+            if n == 1 and first == 0:
+                msg = msg.removeprefix("query 0: ")
+            elif first:
+                msg = re.sub(r"^query (\d+):", lambda m: f"query {int(m.group(1)) + first}:", msg)
+            raise ValueError(msg) from None
+        _add_ms(ms, "prepare", t)
         t = time.perf_counter()
         table, qidx, src = self._candidates_batch(qs, exhaustive)
-        ms["candidates"] = (time.perf_counter() - t) * 1e3
+        _add_ms(ms, "candidates", t)
         t = time.perf_counter()
         rows = np.arange(n)
         evaluate_batch(self, qs, table, qidx, exhaustive, out, rows)
@@ -205,14 +236,14 @@ class Engine:
                 out.grid_candidates[redo] = out.candidates[redo]
                 t2 = time.perf_counter()
                 tabs = [self.enumerate(qs[i]) for i in redo]
-                ms["candidates"] += (time.perf_counter() - t2) * 1e3
+                _add_ms(ms, "candidates", t2)
                 qidx2 = np.repeat(np.arange(redo.size), [t_.n_paths for t_ in tabs])
                 for f in ("after_timing", "after_pruning", "evaluated", "safe"):
                     getattr(out, f)[redo] = 0
                 evaluate_batch(self, [qs[i] for i in redo], PathTable.concat(tabs), qidx2,
                                False, out, redo)
                 out.source[redo] = 1
-        ms["evaluation"] = (time.perf_counter() - t) * 1e3
+        _add_ms(ms, "evaluation", t)
         return finish(out)
 
     def _candidates_batch(self, qs, exhaustive):

@@ -154,7 +154,8 @@ def build_grids(graph, horizon: float = 2.0, grid: GridConfig | None = None,
     a["grid_node_offsets"] = np.asarray(node_offs, np.int32)
     a["grid_cells"] = (np.concatenate(cells_all) if cells_all else np.zeros(0)).astype(np.int32)
     a["grid_cell_offsets"] = np.asarray(cell_offs, np.int32)
-    a["grid_cell_paths"] = (np.concatenate(cell_paths) if cell_paths else np.zeros(0)).astype(np.int32)
+    a["grid_cell_paths"] = (np.concatenate(cell_paths) if cell_paths
+                            else np.zeros(0)).astype(np.int32)
     for f in ("offsets", "edges", "start_node", "dodge_edge", "t_pre", "s_up", "s_down",
               "prefix", "total"):
         a["gpath_" + f] = getattr(gp, f)

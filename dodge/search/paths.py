@@ -196,7 +196,8 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
                 if count >= max_paths:
                     return count, True
                 _record(count, depth, -1, t_at[depth], depth, stack_edge, t_at, up_at, dn_at,
-                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix,
+                        o_total)
                 count += 1
             depth -= 1
             continue
@@ -206,8 +207,10 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
         dur = edge_dur[e]
         if edge_dodge[e] >= 0:
             if want_dodge and not np.isnan(target):
-                fast = lead_fast + (t_at[depth] - up_at[depth]) + up_at[depth] / p_max + dodge_off[e]
-                slow = lead_slow + (t_at[depth] - dn_at[depth]) + dn_at[depth] / p_min + dodge_off[e]
+                fast = (lead_fast + (t_at[depth] - up_at[depth]) + up_at[depth] / p_max
+                        + dodge_off[e])
+                slow = (lead_slow + (t_at[depth] - dn_at[depth]) + dn_at[depth] / p_min
+                        + dodge_off[e])
                 if fast > target + tol or slow < target - tol:
                     continue
             if want_dodge and dedupe and _seen(seen, _key(-1 - e, t_at[depth], up_at[depth],
@@ -217,8 +220,10 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
             if want_dodge:
                 if count >= max_paths:
                     return count, True
-                _record(count, depth + 1, e, t_at[depth] + dur, depth, stack_edge, t_at, up_at, dn_at,
-                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+                _record(count, depth + 1, e, t_at[depth] + dur, depth, stack_edge, t_at, up_at,
+                        dn_at,
+                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix,
+                        o_total)
                 count += 1
             continue
         t_new = t_at[depth] + dur
@@ -246,7 +251,8 @@ def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_fla
                 if count >= max_paths:
                     return count, True
                 _record(count, depth + 1, -1, t_new, depth, stack_edge, t_at, up_at, dn_at,
-                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
+                        px, pz, pyaw, o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix,
+                        o_total)
                 count += 1
             continue
         if dedupe and _seen(seen, _key(edge_dst[e], t_new, up_new, dn_new, x, z, yw,
@@ -292,9 +298,12 @@ def _run_dfs(a, dur, edge_end, fps, node, horizon, plain, dodge, max_depth, cap,
     return n, trunc, (o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total)
 
 
+_FIVE_DEGREES = float(np.radians(5.0))
+
+
 def enumerate_paths(graph_arrays, fps, node, horizon=2.0, plain=True, dodge=True,
                     max_depth=32, max_paths=20000, dedupe=True, quant_m=0.05,
-                    quant_yaw=np.radians(5.0), timing=None, plain_until=None, dur=None,
+                    quant_yaw=_FIVE_DEGREES, timing=None, plain_until=None, dur=None,
                     edge_end=None) -> PathTable:
     """All paths from ``node`` within ``horizon`` seconds (see module docstring).
 

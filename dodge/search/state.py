@@ -23,7 +23,8 @@ class State:
     def __post_init__(self):
         t = np.asarray(self.transform, np.float64).reshape(-1)
         if t.shape != (3,) or not np.all(np.isfinite(t)):
-            raise ValueError(f"State.transform must be 3 finite numbers (x, z, yaw), got {self.transform}")
+            raise ValueError("State.transform must be 3 finite numbers (x, z, yaw), "
+                             f"got {self.transform}")
         object.__setattr__(self, "transform", tuple(float(v) for v in t))
         if not np.isfinite(self.time) or self.time < 0:
             raise ValueError(f"State.time must be a finite number of seconds >= 0, got {self.time}")

@@ -52,4 +52,5 @@ def synthesize(engine, state, result, fps=None, name="dodge") -> Clip:
     w = np.asarray(seg["w_node"], np.float64)
     root_w = T2.apply_points(w, root)
     rot[:, 0] = Q.multiply(T2.yaw_quat(w[2]), rot[:, 0])
-    return Clip(name, fps, g.skeleton, root_w.astype(np.float32), Q.normalize(rot).astype(np.float32))
+    return Clip(name, fps, g.skeleton, root_w.astype(np.float32),
+                Q.normalize(rot).astype(np.float32))

@@ -59,9 +59,12 @@ function draw(){
     const a = proj(P[D.parents[j]]), b = proj(P[j]);
     g.beginPath(); g.moveTo(a[0],a[1]); g.lineTo(b[0],b[1]); g.stroke();
   }
-  const hp = proj(P[D.head]); g.beginPath(); g.arc(hp[0], hp[1]-0.1*hp[2], 0.1*hp[2], 0, 7); g.stroke();
+  const hp = proj(P[D.head]);
+  g.beginPath(); g.arc(hp[0], hp[1]-0.1*hp[2], 0.1*hp[2], 0, 7); g.stroke();
   g.fillStyle = 'rgba(230,126,34,0.25)';            // the attack's whole path, faint
-  for (const s of D.attack){ const q = proj(s); g.beginPath(); g.arc(q[0], q[1], 1.5, 0, 7); g.fill(); }
+  for (const s of D.attack){
+    const q = proj(s); g.beginPath(); g.arc(q[0], q[1], 1.5, 0, 7); g.fill();
+  }
   for (const s of D.attack){
     if (Math.abs(s[4]-t) > 0.5/D.fps) continue;
     const q = proj(s); g.fillStyle = 'rgba(230,126,34,0.85)';
@@ -78,7 +81,9 @@ function tick(ts){
   }
   draw(); requestAnimationFrame(tick);
 }
-btn.onclick = () => { playing = !playing; btn.textContent = playing ? 'pause' : 'play'; last = null; };
+btn.onclick = () => {
+  playing = !playing; btn.textContent = playing ? 'pause' : 'play'; last = null;
+};
 slider.oninput = () => { frame = +slider.value; playing = false; btn.textContent = 'play'; };
 let drag = null;
 cv.onmousedown = e => drag = [e.clientX, e.clientY, yaw, pitch];
