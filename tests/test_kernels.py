@@ -508,6 +508,18 @@ def test_auto_falls_back_to_numba_with_one_warning(monkeypatch, caplog):
         "dodge: no OpenCL device (test: no device); using the numba back end") == 1
 
 
+def test_auto_prefers_a_gpu_and_numba_on_a_cpu(monkeypatch):
+    import dodge.backends as B
+    monkeypatch.setattr(B, "_opencl_device_exists", lambda: (True, ""))
+    monkeypatch.delenv("DODGE_OPENCL_DEVICE", raising=False)
+    monkeypatch.setattr(B, "_opencl_gpu_exists", lambda: False)
+    assert get_backend("auto").name == "numba"            # OpenCL on the CPU only: numba
+    opencl_or_skip()
+    assert get_backend("auto", device=0).name == "opencl"  # a named device is used
+    monkeypatch.setattr(B, "_opencl_gpu_exists", lambda: True)
+    assert get_backend("auto").name == "opencl"            # a GPU is used
+
+
 def test_opencl_device_from_environment(monkeypatch):
     opencl_or_skip()
     monkeypatch.setenv("DODGE_OPENCL_DEVICE", "no-such-device")

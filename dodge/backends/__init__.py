@@ -379,14 +379,28 @@ def _opencl_device_exists() -> tuple[bool, str]:
     return True, ""
 
 
+def _opencl_gpu_exists() -> bool:
+    """Whether an OpenCL GPU (or accelerator) is there; False when OpenCL cannot run."""
+    try:
+        from . import _opencl_runtime as R
+        cl = R.import_cl()
+        return any(d.type & (cl.device_type.GPU | cl.device_type.ACCELERATOR)
+                   for d in R.list_devices())
+    except BackendUnavailable:
+        return False
+
+
 def get_backend(name: str = "auto", **options) -> Backend:
     """Return the back end ``name`` (cached per name and options).
 
     Parameters
     ----------
     name : {"auto", "numpy", "numba", "opencl"}
-        ``"auto"``: OpenCL when a device exists, else numba (one warning is
-        logged on that fallback).
+        ``"auto"``: OpenCL when a GPU (or accelerator) device exists, or when
+        a device is named (``device=`` or ``$DODGE_OPENCL_DEVICE``); else
+        numba, which is the faster back end on a CPU (``dodge bench batch``
+        on PoCL: numba 2,003 vs OpenCL 154 attacks/s).  One warning is
+        logged when there is no OpenCL device at all.
     **options
         OpenCL only: ``device`` (name substring or index; default
         ``$DODGE_OPENCL_DEVICE``, else the first GPU, else the first CPU),
@@ -407,12 +421,15 @@ def get_backend(name: str = "auto", **options) -> Backend:
     key_name = name.lower()
     if key_name == "auto":
         ok, why = _opencl_device_exists()
-        if ok:
+        named = options.get("device") is not None or bool(os.environ.get("DODGE_OPENCL_DEVICE"))
+        if ok and (named or _opencl_gpu_exists()):
             key_name = "opencl"
         else:
-            if not _warned_fallback:
+            if not ok and not _warned_fallback:
                 log.warning("dodge: no OpenCL device (%s); using the numba back end", why)
                 _warned_fallback = True
+            elif ok:
+                log.info("dodge: OpenCL only on the CPU; numba is faster there: using numba")
             key_name = "numba"
             options = {k: v for k, v in options.items()
                        if k not in ("device", "work_group_size", "sphere_chunk")}

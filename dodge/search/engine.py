@@ -52,8 +52,8 @@ class Engine:
     Parameters
     ----------
     graph : MotionGraph (with regions; grids optional)
-    backend : str -- region-kernel back end (``"auto"``: OpenCL if a device
-        exists, else numba)
+    backend : str -- region-kernel back end (``"auto"``: OpenCL on a GPU, else
+        numba; see :func:`dodge.backends.get_backend`)
     config : SearchConfig
     """
 
