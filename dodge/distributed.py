@@ -195,15 +195,23 @@ class ClusterRunner:
     client : distributed.Client
     graph_path : str -- a graph file every worker can read (a shared filesystem)
     backend : str -- the back end the workers use; config : SearchConfig or None
+    own_client : bool -- :meth:`close` closes ``client`` (it was opened for this runner)
     """
 
-    def __init__(self, client, graph_path, backend="numba", config=None, exhaustive=False):
+    def __init__(self, client, graph_path, backend="numba", config=None, exhaustive=False,
+                 own_client=False):
         from .search.config import SearchConfig
         self.client = client
+        self.own_client = own_client
         self.graph_path = os.fspath(graph_path)
         self.backend_name = backend
         self.config = config if config is not None else SearchConfig()
         self.exhaustive = exhaustive
+
+    def close(self) -> None:
+        """Close the client if this runner opened it (``dodge score --scheduler``)."""
+        if self.own_client:
+            self.client.close()
 
     def run_chunks(self, states, attacks, chunks):
         """Yield ``(i, BatchResult)`` for each ``chunks[i] = (start, stop)`` as they finish."""

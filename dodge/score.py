@@ -396,7 +396,8 @@ def make_runner(args, graph):
 
         from .distributed import ClusterRunner
         backend = "numba" if args.backend == "auto" else args.backend
-        return ClusterRunner(Client(args.scheduler), args.graph, backend=backend)
+        return ClusterRunner(Client(args.scheduler), args.graph, backend=backend,
+                             own_client=True)
     from .search.engine import Engine
     return LocalRunner(Engine(graph, backend=args.backend))
 
@@ -440,9 +441,14 @@ def run_score(args) -> int:
         states, attacks, cols = cross_queries(graph, att, args)
     runner = make_runner(args, graph)
     t0 = time.perf_counter()
-    res = score(runner, states, attacks, args.out, chunk_size=args.chunk_size,
-                progress=not args.no_progress, columns=cols, restart=args.restart,
-                keep_chunks=args.keep_chunks, graph=graph)
+    try:
+        res = score(runner, states, attacks, args.out, chunk_size=args.chunk_size,
+                    progress=not args.no_progress, columns=cols, restart=args.restart,
+                    keep_chunks=args.keep_chunks, graph=graph)
+    finally:
+        close = getattr(runner, "close", None)
+        if close is not None:
+            close()
     dt = time.perf_counter() - t0
     s = res.summary()
     npz, csv_path, _ = output_paths(args.out)

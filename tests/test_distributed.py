@@ -91,6 +91,25 @@ def test_score_on_the_cluster_equals_local(client, graph_file, boxing_graph, bat
     assert results_equal(again, local)
 
 
+def test_score_command_with_scheduler_equals_local(client, graph_file, tmp_path):
+    """``dodge score --scheduler ADDRESS`` on an existing cluster writes the local results."""
+    from dodge.cli import main
+    from dodge.score import load_results
+    common = ["score", "--graph", str(graph_file), "--random", "40", "--distance", "4", "8",
+              "--speed", "4", "9", "--radius", "0.06", "--chunk-size", "10", "--no-progress",
+              "--backend", "numba"]
+    assert main(common + ["--scheduler", client.scheduler.address,
+                          "--out", str(tmp_path / "cl")]) == 0
+    assert main(common + ["--out", str(tmp_path / "lo")]) == 0
+    a, _ = load_results(output_paths(tmp_path / "cl")[0])
+    b, _ = load_results(output_paths(tmp_path / "lo")[0])
+    assert a.n == 40 and results_equal(a, b)
+    assert (output_paths(tmp_path / "cl")[1].read_text()
+            == output_paths(tmp_path / "lo")[1].read_text())
+    assert main(["score", "--random", "5", "--scheduler", client.scheduler.address,
+                 "--out", str(tmp_path / "x")]) == 2          # needs --graph: a clear error
+
+
 def test_worker_errors_reach_the_client(client, tmp_path, batch):
     states, attacks = batch
     with pytest.raises(GraphFileError, match="no such graph file"):
