@@ -140,6 +140,10 @@ def main(argv=None) -> int:
     except (DodgeError, FileNotFoundError, ValueError, KeyError) as e:
         print(f"dodge {args.cmd}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:          # `dodge ... | head`: the reader left; no traceback
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -116,7 +116,7 @@ def _json_num(a):
 
 def write_coverage(table: dict, out, title: str | None = None, info: dict | None = None):
     """Write ``OUT.png`` (heatmaps: share dodged, mean Vd) and ``OUT.json``; return the paths."""
-    from .score import atomic_write
+    from ._atomic import atomic_write
     s = str(out)
     for suf in (".png", ".json"):
         s = s.removesuffix(suf)

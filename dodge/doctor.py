@@ -342,18 +342,11 @@ def run_doctor(config: DoctorConfig | None = None, out=None,
         spent += r.test_s
         results.append(r)
     results = [r for r in results if r.name in backends]
-    say("\nOpenCL")
-    for line in _opencl_lines():
-        say(line)
-    say("\nnumba")
-    for line in _numba_lines():
-        say(line)
-    say("\ncache folders")
-    for line in _cache_lines():
-        say(line)
-    say("\ndata folder")
-    for line in _data_lines():
-        say(line)
+    for title, lines in (("OpenCL", _opencl_lines), ("numba", _numba_lines),
+                         ("cache folders", _cache_lines), ("data folder", _data_lines)):
+        say("\n" + title)
+        for line in lines():
+            say(line)
     say(f"\nself-test against the numpy reference (budget {cfg.budget_s:g} s, "
         f"{cfg.pairs} pairs per kernel, seed {cfg.seed})")
     for r in results:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._atomic import atomic_write  # also used by dodge.coverage
+from ._atomic import atomic_write
 from .distributed import PACKED_KEYS, merge, pack, unpack
 from .search.batch import KINDS, REASONS, SOURCES, BatchResult
 

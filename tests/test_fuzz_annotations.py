@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 from dodge.annotations import FORMAT, load_annotations
 from dodge.errors import AnnotationError
 from dodge.motion.skeleton import Clip, Skeleton
-from tests.test_fuzz_bvh import LIMIT_S, Tally, time_limit
+from tests.test_fuzz_bvh import LIMIT_S, Tally, splice, time_limit
 
 TALLY = Tally("annotations")
 JOINTS = ("Hips", "Spine", "Head", "LeftHand", "RightHand")
@@ -268,8 +268,5 @@ def scratch(tmp_path_factory):
 @given(st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 4), st.binary(max_size=3)),
                 min_size=1, max_size=4))
 def test_random_byte_edits(scratch, edits):
-    data = bytearray(json.dumps(good_doc()).encode())
-    for pos, cut, ins in edits:
-        pos %= len(data) + 1
-        data[pos:pos + cut] = ins
-    check("random byte edits", bytes(data), scratch / "r.json", clips=CLIPS)
+    check("random byte edits", splice(json.dumps(good_doc()).encode(), edits),
+          scratch / "r.json", clips=CLIPS)

@@ -35,6 +35,7 @@ from hypothesis import strategies as st
 
 from dodge.errors import BVHError
 from dodge.motion.bvh import MAX_LENGTH, load_bvh, parse_bvh_text
+from tests.test_bvh import BASE  # the valid two-joint file of the golden cases
 
 LIMIT_S = 2.0   # seconds one malformed case may take (they take milliseconds)
 
@@ -67,6 +68,16 @@ def time_limit(seconds: float = LIMIT_S, what: str = "case"):
         if alarm:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, old)
+
+
+def splice(data: bytes, edits) -> bytes:
+    """``data`` with each ``(pos, cut, ins)`` applied in turn: ``cut`` bytes at ``pos``
+    (modulo the length + 1) replaced by ``ins`` (the hypothesis byte-edit strategies)."""
+    out = bytearray(data)
+    for pos, cut, ins in edits:
+        pos %= len(out) + 1
+        out[pos:pos + cut] = ins
+    return bytes(out)
 
 
 class Tally:
@@ -113,28 +124,6 @@ def _dump_tally():
 
 # ----------------------------------------------------------------------------- the check
 
-_BASE_TEXT = """HIERARCHY
-ROOT Hips
-{
-\tOFFSET 0 0 0
-\tCHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
-\tJOINT Spine
-\t{
-\t\tOFFSET 0 10 0
-\t\tCHANNELS 3 Zrotation Yrotation Xrotation
-\t\tEnd Site
-\t\t{
-\t\t\tOFFSET 0 5 0
-\t\t}
-\t}
-}
-MOTION
-Frames: 2
-Frame Time: 0.033333
-0 90 0 0 0 0 0 0 0
-1 90 0 0 0 0 0 0 0
-"""
-BASE = _BASE_TEXT.split("\n")
 
 
 def edit(**repl) -> str:
@@ -336,11 +325,7 @@ def scratch(tmp_path_factory):
                 min_size=1, max_size=5))
 def test_random_byte_edits(scratch, edits):
     """Random byte splices of a valid file: BVHError with a line, or a finite clip."""
-    data = bytearray("\n".join(BASE).encode())
-    for pos, cut, ins in edits:
-        pos %= len(data) + 1
-        data[pos:pos + cut] = ins
-    check("random byte edits", bytes(data), scratch / "r.bvh")
+    check("random byte edits", splice("\n".join(BASE).encode(), edits), scratch / "r.bvh")
 
 
 TOKENS = ["{", "}", "\n", "ROOT", "JOINT X", "End Site", "OFFSET 0 0 0", "CHANNELS 3",

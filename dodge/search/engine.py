@@ -126,15 +126,9 @@ class Engine:
             raise ValueError(str(e).removeprefix("query 0: ")) from None
 
     def candidates(self, q, exhaustive=False):
-        """``(PathTable, source)`` for a prepared query."""
-        cfg = self.config
-        a = self.graph.arrays
-        if not exhaustive and cfg.use_grid and self._has_grid:
-            ids = grid_candidates(a, q["node"], q["att"], cfg.grid)
-            if ids.size:
-                return self._gpaths.take(ids), "grid"
-        table = self.enumerate(q)
-        return table, ("exhaustive" if exhaustive else "full")
+        """``(PathTable, source)`` for a prepared query (:meth:`_candidates_batch` of one)."""
+        table, _, src = self._candidates_batch([q], exhaustive)
+        return table, SOURCES[int(src[0])]
 
     def enumerate(self, q) -> PathTable:
         """Every path from the query's node within the horizon that could matter.
