@@ -309,6 +309,10 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     if attach_regions is not None:
         attach_regions(graph, engine_config)
         prog.stage("body spheres + masks")
+    if cfg.entries:
+        from .entries import attach_entries
+        graph.meta["entry_stats"] = attach_entries(graph, cfg)
+        prog.stage("reactive entries")
     graph.meta["stage_seconds"] = prog.times
     return graph
 

@@ -48,6 +48,16 @@ class GraphConfig:
     max_edge_s : float
         Clip edges longer than this are split at action-free frames (so
         paths stay short enough to retime and search); 0 disables.
+    entry_threshold : float
+        Largest Kovar distance (RMS metres over the blend window) of a
+        reactive entry from a calm frame into a dodge's run-up (issue 11;
+        not limited by ``max_out``/``max_in``).
+    entry_blend_s : float
+        Length of the entry blend (seconds, at most 0.15 by default design).
+    entry_runup_s : float
+        How far before a dodge's annotated start an entry may land (seconds).
+    entries : bool
+        Compute the reactive entries at build time.
     """
 
     window_s: float = 1.0 / 3.0
@@ -68,6 +78,10 @@ class GraphConfig:
     max_out: int = 6
     max_in: int = 6
     max_edge_s: float = 0.5
+    entry_threshold: float = 0.10
+    entry_blend_s: float = 0.1
+    entry_runup_s: float = 0.3
+    entries: bool = True
 
     def __post_init__(self):
         if not self.window_s > 0:
@@ -76,6 +90,11 @@ class GraphConfig:
             raise ValueError(f"GraphConfig.threshold must be > 0 metres, got {self.threshold}")
         if self.prune not in PRUNE_MODES:
             raise ValueError(f"GraphConfig.prune must be one of {PRUNE_MODES}, got {self.prune!r}")
+        if not self.entry_threshold > 0:
+            raise ValueError("GraphConfig.entry_threshold must be > 0 metres")
+        if not 0 < self.entry_blend_s <= self.entry_runup_s:
+            raise ValueError("GraphConfig: need 0 < entry_blend_s <= entry_runup_s (seconds), got "
+                             f"{self.entry_blend_s}, {self.entry_runup_s}")
         if self.max_edge_s < 0:
             raise ValueError("GraphConfig.max_edge_s must be >= 0")
 

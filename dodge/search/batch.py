@@ -29,7 +29,7 @@ REASONS = {
     ALL_PRUNED: "every candidate's body-always region meets the attack",
     ALL_HIT: "every candidate comes closer than the clearance to the attack (hit)",
 }
-SOURCES = ("grid", "full", "exhaustive")
+SOURCES = ("grid", "full", "exhaustive", "reactive")
 KINDS = ("", "dodge", "evade")
 
 
@@ -102,7 +102,8 @@ class BatchResult:
         n = max(self.n, 1)
         return dict(queries=self.n, found=int(self.found.sum()), dodges=int((self.kind == 1).sum()),
                     evasions=int((self.kind == 2).sum()), share_found=float(self.found.sum() / n),
-                    grid=int((self.source == 0).sum()), full=int((self.source == 1).sum()))
+                    grid=int((self.source == 0).sum()), full=int((self.source == 1).sum()),
+                    reactive=int((self.source == 3).sum()))
 
 
 def query_arrays(qs, qidx):
@@ -156,7 +157,31 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
      end_t) = TM.build_timelines(table.offsets, table.edges, p, engine.dur, a["edge_flags"],
                                  engine._edge_end, engine.fps, cur_edge, cur_f0, lead, cur_place,
                                  engine._dodge_t, table.dodge_edge)
-    n = table.n_paths
+    evaluate_timelines(engine, qs, qidx, p, table.dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
+                       seg_rate, seg_place, dwin, dplace, end_t, table.offsets, table.edges,
+                       exhaustive, out, rows)
+
+
+def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
+                       seg_rate, seg_place, dwin, dplace, end_t, path_off, path_edges,
+                       exhaustive, out: BatchResult, rows, entry_seg=None, entry_tau=None):
+    """Stages 4–5 and the choice for retimed candidates of queries ``rows``.
+
+    Every candidate is a timeline (CSR segments as
+    :func:`dodge.search.timing.build_timelines` gives them), ``dodge_edge``
+    (-1: plain), ``dwin (n, 2)`` its retimed dodge range (query s),
+    ``dplace (n, 4)`` the dodge edge's frame in the node frame, ``p``,
+    ``path_off``/``path_edges`` the edges after the current one.  Reactive
+    candidates also give ``entry_seg`` (index in their timeline of the first
+    run-up segment, -1 none) and ``entry_tau`` (s).  Fills ``out[rows]``
+    (after_pruning, evaluated, safe, reason and the chosen candidates).
+    """
+    cfg = engine.config
+    a = engine.graph.arrays
+    nq = len(qs)
+    col = 1 if cfg.align == "arrival" else 0
+    n = len(p)
+    is_dodge = dodge_edge >= 0
     # the attacks of the queries, CSR, in each query's node frame
     atts = [np.asarray(q["att"], np.float32) for q in qs]
     att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int32)
@@ -166,7 +191,7 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     alive = np.ones(n, bool)
     di = np.nonzero(is_dodge)[0]
     if di.size:
-        pm = a["edge_mask"][table.dodge_edge[di]].astype(np.int32)
+        pm = a["edge_mask"][dodge_edge[di]].astype(np.int32)
         pl = np.ascontiguousarray(inv_placement(dplace[di]), np.float32)
         if cfg.prune == "whole":
             win = np.tile(np.array([-np.inf, np.inf], np.float32), (di.size, 1))
@@ -219,7 +244,8 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     bk = ii[best]                             # index into table
     out.found[r] = True
     out.reason[r] = FOUND
-    out.kind[r] = np.where(table.dodge_edge[bk] >= 0, 1, 2)
+    # a dodge only when the attack passes through the avoid region (Va < 1)
+    out.kind[r] = np.where((dodge_edge[bk] >= 0) & (Va[bk] < 1.0), 1, 2)
     out.p[r] = p[bk]
     out.Va[r] = Va[bk]
     out.Vd[r] = md[best]
@@ -227,16 +253,48 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     out.V[r] = V[best]
     out.min_distance[r] = md[best]
     out.t_min[r] = tmin[best]
-    out.dodge_edge[r] = table.dodge_edge[bk]
-    out.t_dodge[r] = np.where(table.dodge_edge[bk] >= 0, dwin[bk, col], np.nan)
+    out.dodge_edge[r] = dodge_edge[bk]
+    out.t_dodge[r] = np.where(dodge_edge[bk] >= 0, dwin[bk, col], np.nan)
     # chosen paths and timelines
     out.seg.setdefault("chosen", {})
     for row, k in zip(r, bk):
         s0, s1 = seg_off[k], seg_off[k + 1]
-        out.seg["chosen"][int(row)] = dict(
-            path=table.path(int(k)).copy(), edge=seg_edge[s0:s1].copy(), t0=seg_t0[s0:s1].copy(),
-            f0=seg_f0[s0:s1].copy(), rate=seg_rate[s0:s1].copy(), place=seg_place[s0:s1].copy(),
-            end_t=float(end_t[k]))
+        rec = dict(
+            path=path_edges[path_off[k]:path_off[k + 1]].copy(), edge=seg_edge[s0:s1].copy(),
+            t0=seg_t0[s0:s1].copy(), f0=seg_f0[s0:s1].copy(), rate=seg_rate[s0:s1].copy(),
+            place=seg_place[s0:s1].copy(), end_t=float(end_t[k]))
+        if entry_seg is not None and entry_seg[k] >= 0:
+            rec.update(entry_seg=int(entry_seg[k]), entry_t=float(entry_tau[k]),
+                       blend_s=float(engine.blend_s))
+        out.seg["chosen"][int(row)] = rec
+
+
+_ROW_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
+               "t_align", "t_dodge", "dodge_edge", "source", "w_node")
+_COUNT_FIELDS = ("candidates", "after_timing", "after_pruning", "evaluated", "safe")
+
+
+def merge_rows(out: BatchResult, rows, sub: BatchResult) -> None:
+    """Fold ``sub`` (results of queries ``out[rows]`` by another search) into ``out``.
+
+    Stage counts add up; a row takes ``sub``'s choice where ``sub`` found a
+    safe path and ``out`` did not, or found one with a smaller V.
+    """
+    rows = np.asarray(rows, np.int64)
+    for f in _COUNT_FIELDS:
+        getattr(out, f)[rows] += getattr(sub, f)
+    out.grid_candidates[rows] = sub.grid_candidates
+    take = sub.found & (~out.found[rows] | (sub.V < out.V[rows]))
+    lost = ~sub.found & ~out.found[rows]
+    out.source[rows[~out.found[rows]]] = sub.source[~out.found[rows]]
+    out.reason[rows[lost]] = np.maximum(out.reason[rows[lost]], sub.reason[lost])
+    ch = out.seg.setdefault("chosen", {})
+    sch = sub.seg.get("chosen", {})
+    for j in np.nonzero(take)[0]:
+        r = int(rows[j])
+        for f in _ROW_FIELDS:
+            getattr(out, f)[r] = getattr(sub, f)[j]
+        ch[r] = sch[int(j)]
 
 
 def finish(out: BatchResult) -> BatchResult:

@@ -31,6 +31,13 @@ class SearchConfig:
         all fail) or ``"on_empty"`` (the paper: only when the grid has none).
     max_paths : int: cap of the full enumeration per query.
     grid : GridConfig
+    entries : bool: reactive candidates (continue the current motion for τ,
+        enter a dodge's run-up, dodge; DESIGN.md §4 "Reactive entries")
+        before the graph search; False gives the paper's search alone.
+    per_dodge : int: reactive candidates kept per (query, dodge), those with
+        p nearest 1 (0: all).
+    graph_fallback : bool: run the graph search for queries the reactive
+        candidates leave without a safe path.
     """
 
     horizon: float = 2.0
@@ -46,6 +53,9 @@ class SearchConfig:
     fallback: str = "on_fail"
     max_paths: int = 20000
     grid: GridConfig = field(default_factory=GridConfig)
+    entries: bool = True
+    per_dodge: int = 3
+    graph_fallback: bool = True
 
     def __post_init__(self):
         if self.align not in ALIGN_MODES:
@@ -63,5 +73,7 @@ class SearchConfig:
         if self.fallback not in ("on_fail", "on_empty"):
             raise ValueError(f"SearchConfig.fallback must be 'on_fail' or 'on_empty', "
                              f"got {self.fallback!r}")
+        if self.per_dodge < 0:
+            raise ValueError("SearchConfig.per_dodge must be >= 0")
         if self.clearance < 0:
             raise ValueError("SearchConfig.clearance must be >= 0 m")

@@ -26,7 +26,8 @@ from .config import SearchConfig
 from .grid import grid_candidates, grid_candidates_batch, grid_path_table
 from .paths import PathTable, enumerate_paths
 from .prepare import prepare_batch
-from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish
+from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish, merge_rows
+from .reactive_eval import evaluate_reactive
 from .result import DodgeResult
 from .state import State, initial_state
 
@@ -80,10 +81,39 @@ class Engine:
         self._edge_end = a["edge_end"].astype(np.float64)
         self._dodge_t = np.nan_to_num(a["edge_dodge_t"].astype(np.float64), nan=0.0)
         self._has_grid = "grid_cells" in a
+        self._init_entries()
         self._gpaths = grid_path_table(a) if self._has_grid else None
         self._lock = threading.Lock()
         if warm_up:
             self.warm_up()
+
+    def _init_entries(self) -> None:
+        """The reactive-entry arrays (computed now if the graph was saved without them)."""
+        from ..graph.entries import attach_entries, has_entries
+        from .reactive import body_reach
+        self.blend_s = 0.0
+        if not self.config.entries:
+            return
+        g = self.graph
+        if not has_entries(g):
+            attach_entries(g)
+        a = g.arrays
+        self.blend_s = float(g.meta.get("entries", {}).get("blend_frames", 6)) / self.fps
+        self._reach, self._top = body_reach(g)
+        self._rx = dict(
+            fo=np.ascontiguousarray(a["frame_offsets"], np.int64),
+            edge_end=self._edge_end, edge_next=np.ascontiguousarray(a["edge_next"], np.int64),
+            edge_flags=a["edge_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
+            entry_k=a["entry_k"], entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
+            entry_dodge_edge=a["entry_dodge_edge"].astype(np.int64),
+            runup_off=a["runup_offsets"].astype(np.int64),
+            runup_edge=a["runup_edge"].astype(np.int64),
+            runup_frame=a["runup_frame"].astype(np.int64),
+            runup_k=a["runup_k"].astype(np.int64),
+            runup_place=np.ascontiguousarray(a["runup_place"], np.float64),
+            chain_off=a["runup_chain_offsets"].astype(np.int64),
+            chain_edge=a["runup_chain_edge"].astype(np.int64),
+            dodge_t=self._dodge_t)
 
     def warm_up(self) -> None:
         """Compile / build every kernel once (numba JIT, OpenCL programs) outside timings."""
@@ -202,10 +232,15 @@ class Engine:
                       for a in range(0, n, blk)])
 
     def _dodge_block(self, states, atts, exhaustive, ms, first) -> BatchResult:
-        """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages)."""
+        """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages).
+
+        With ``config.entries`` the reactive candidates come first; the graph
+        search (the paper's, through nodes) runs for the queries they leave
+        without a safe path (and for every query with ``exhaustive``, the
+        better of the two kept).
+        """
         cfg = self.config
         n = len(states)
-        out = BatchResult.empty(n)
         t = time.perf_counter()
         try:
             qs = prepare_batch(self, states, atts)
@@ -217,6 +252,24 @@ class Engine:
                 msg = re.sub(r"^query (\d+):", lambda m: f"query {int(m.group(1)) + first}:", msg)
             raise ValueError(msg) from None
         _add_ms(ms, "prepare", t)
+        if not cfg.entries:
+            return finish(self._graph_block(qs, exhaustive, ms))
+        t = time.perf_counter()
+        out = BatchResult.empty(n)
+        evaluate_reactive(self, qs, exhaustive, out, np.arange(n))
+        out.source[:] = SOURCES.index("reactive")
+        _add_ms(ms, "reactive", t)
+        todo = np.arange(n) if exhaustive else np.nonzero(~out.found)[0]
+        if todo.size and cfg.graph_fallback:
+            sub = self._graph_block([qs[i] for i in todo], exhaustive, ms)
+            merge_rows(out, todo, sub)
+        return finish(out)
+
+    def _graph_block(self, qs, exhaustive, ms) -> BatchResult:
+        """The graph search (grid, enumeration, fallback) for prepared queries ``qs``."""
+        cfg = self.config
+        n = len(qs)
+        out = BatchResult.empty(n)
         t = time.perf_counter()
         table, qidx, src = self._candidates_batch(qs, exhaustive)
         _add_ms(ms, "candidates", t)
@@ -238,7 +291,7 @@ class Engine:
                                False, out, redo)
                 out.source[redo] = 1
         _add_ms(ms, "evaluation", t)
-        return finish(out)
+        return out
 
     def _candidates_batch(self, qs, exhaustive):
         """:meth:`candidates` of every query: ``(table, qidx, source codes)``.
@@ -286,14 +339,13 @@ class Engine:
         ch = out.seg["chosen"][i]
         path = ch["path"]
         pk = float(out.p[i])
-        scal = TM.scalable_mask(self.graph.arrays["edge_flags"][path], pk)
-        if out.dodge_edge[i] >= 0:
-            scal[-1] = False
-        cur = int(ch["edge"][0])
-        cur_scaled = abs(ch["rate"][0] - self.fps) > 1e-9
         seg = {k: ch[k] for k in ("edge", "t0", "f0", "rate", "place", "end_t")}
+        for k in ("entry_seg", "entry_t", "blend_s"):
+            if k in ch:
+                seg[k] = ch[k]
         seg["w_node"] = out.w_node[i].copy()
-        scaled = np.concatenate([[cur] if cur_scaled else [], path[scal]]).astype(np.int32)
+        sc = np.abs(ch["rate"] - self.fps) > 1e-9
+        scaled = np.unique(ch["edge"][sc]).astype(np.int32)
         return DodgeResult(
             True, kind=KINDS[int(out.kind[i])], path=path, dodge_edge=int(out.dodge_edge[i]),
             p=pk, scaled_edges=scaled, Va=float(out.Va[i]), Vd=float(out.Vd[i]),

@@ -15,10 +15,35 @@ from ..motion.skeleton import Clip
 
 
 def sample_segments(graph, seg, times):
-    """Root ``(T, 3)`` and rotations ``(T, J, 4)`` in the node frame at query ``times``."""
+    """Root ``(T, 3)`` and rotations ``(T, J, 4)`` in the node frame at query ``times``.
+
+    A reactive timeline (``seg["entry_seg"]``) switches at ``entry_t`` from
+    the continuation into the run-up; over the following ``blend_s`` seconds
+    the pose blends from the continuation (its segment played on) to the
+    run-up with Kovar's ease-in/out weights: root positions linearly, joint
+    rotations by slerp.
+    """
+    times = np.asarray(times, np.float64)
+    root, rot = _sample(graph, seg, times)
+    j = int(seg.get("entry_seg", -1))
+    if j > 0 and seg.get("blend_s", 0.0) > 0:
+        t_e, b = float(seg["entry_t"]), float(seg["blend_s"])
+        inb = (times >= t_e) & (times < t_e + b)
+        if inb.any():
+            tb = times[inb]
+            cont = {k: np.asarray(seg[k])[j - 1:j] for k in ("edge", "t0", "f0", "rate", "place")}
+            ra, qa = _sample(graph, cont, tb)
+            u = (tb - t_e) / b
+            wa = 2 * u ** 3 - 3 * u ** 2 + 1          # weight of the continuation
+            root[inb] = wa[:, None] * ra + (1 - wa)[:, None] * root[inb]
+            rot[inb] = Q.slerp(qa, rot[inb], (1 - wa)[:, None])
+    return root, rot
+
+
+def _sample(graph, seg, times):
     a = graph.arrays
     o = a["frame_offsets"]
-    t0 = seg["t0"]
+    t0 = np.asarray(seg["t0"])
     k = np.clip(np.searchsorted(t0, times, side="right") - 1, 0, len(t0) - 1)
     e = seg["edge"][k]
     nf = (o[e + 1] - o[e]).astype(np.float64)

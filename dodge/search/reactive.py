@@ -1,0 +1,365 @@
+"""Reactive candidates: continue the current motion for τ, enter a dodge's run-up, dodge.
+
+DESIGN.md §4 "Reactive entries" (issue 11).  For a query at (edge, frame
+``f0``) the current motion continues (the rest of the edge, then
+``edge_next``) frame by frame; at every continuation frame ``g`` (τ seconds
+after the query, the first within one frame) each dodge ``d`` with an entry
+from ``g`` (``graph.arrays["entry_k"]``, see :mod:`dodge.graph.entries`)
+gives one candidate: switch at τ into the run-up frame ``r``, blend over the
+entry window, play the run-up retimed by ``p`` (where its flags allow) and
+the dodge at its own speed, so that the dodge's alignment point meets the
+attack's alignment moment.  Per (query, dodge) the ``per_dodge`` candidates
+whose ``p`` is nearest 1 are kept (all of them when ``per_dodge <= 0``),
+so there are at most |dodges| × ``per_dodge`` candidates a query.  One more
+candidate per query is the plain continuation (no dodge).
+
+Every candidate comes back as a timeline of segments in the same form as
+:func:`dodge.search.timing.build_timelines` (edge, start time s, start frame,
+rate frames/s, placement edge-local → node frame), so pruning, distances
+and synthesis treat both kinds alike.
+
+Blend safety: during the entry blend the body is between the continuation
+and the run-up; the kernels see only the run-up.  A candidate is dropped
+when an attack sphere whose time falls inside the blend comes within the
+body's reach (``reach`` m around the vertical through the root, plus the
+distance between the two roots and the clearance) of the character: then
+neither pose can be near it, nor anything between them.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+
+
+@nb.njit(cache=True, inline="always")
+def _compose(p, e0, e1, e2):
+    """Placement ``p`` (c, s, tx, tz) composed with an end transform (dx, dz, dyaw)."""
+    c, s, tx, tz = p
+    x = c * e0 + s * e1 + tx
+    z = -s * e0 + c * e1 + tz
+    cy = math.cos(e2)
+    sy = math.sin(e2)
+    return (c * cy - s * sy, s * cy + c * sy, x, z)
+
+
+@nb.njit(cache=True, inline="always")
+def _compose_pl(p, q):
+    """Placement ``p ∘ q`` (both (c, s, tx, tz))."""
+    c, s, tx, tz = p
+    qc, qs, qx, qz = q
+    x = c * qx + s * qz + tx
+    z = -s * qx + c * qz + tz
+    return (c * qc - s * qs, s * qc + c * qs, x, z)
+
+
+@nb.njit(cache=True, inline="always")
+def _apply(p, x, z):
+    c, s, tx, tz = p
+    return c * x + s * z + tx, -s * x + c * z + tz
+
+
+@nb.njit(cache=True)
+def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
+                       fo, edge_end, edge_next, edge_flags, frame_root, entry_k, entry_place,
+                       entry_dodge_edge, runup_off, runup_edge, runup_frame, runup_k, runup_place,
+                       chain_off, chain_edge, dodge_t, fps, horizon, p_min, p_max, tol,
+                       align_end, per_dodge, blend_s, reach, clearance, y_top):
+    """Candidates of every query (module docstring).
+
+    Per query ``i``: ``q_edge``, ``q_f0`` (frames), ``q_place (n, 4)`` (the
+    current edge's frame in the node frame), ``q_target`` (s) the alignment
+    moment; ``att (NA, 5)`` node frame, CSR ``att_off``.
+
+    Returns ``(cq, cd, cp, ctau, code_blend, seg_off, seg_edge, seg_t0,
+    seg_f0, seg_rate, seg_place, dwin, dplace, end_t, path_off, path_edges,
+    entry_seg)``: per candidate its query, dodge edge (-1 plain), p, entry
+    time τ (s, NaN plain), then the timelines (CSR), the retimed dodge range
+    (query s), the dodge edge's placement, the timeline end, the path
+    (edges after the current one) and the index (within its timeline) of the
+    first run-up segment (-1 plain).
+    """
+    nq = q_edge.shape[0]
+    D = entry_dodge_edge.shape[0]
+    # pass 1: per query, continuation frames and their candidates (d, r, p, tau, gid)
+    cap = 64
+    cq = np.empty(cap, np.int64)
+    cd = np.empty(cap, np.int64)
+    cr = np.empty(cap, np.int64)
+    cp = np.empty(cap)
+    ctau = np.empty(cap)
+    cg = np.empty(cap, np.int64)       # global frame of the continuation at the entry
+    cce = np.empty(cap, np.int64)      # its edge
+    cci = np.empty(cap, np.int64)      # number of continuation edges after the current one
+    cpl = np.empty((cap, 4))           # placement of that edge in the node frame
+    n = 0
+    for i in range(nq):
+        # plain continuation candidate
+        if n + 1 > cap:
+            cap *= 2
+            cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
+            cp = _growf(cp, cap); ctau = _growf(ctau, cap); cg = _grow(cg, cap)
+            cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
+        cq[n] = i; cd[n] = -1; cr[n] = -1; cp[n] = 1.0; ctau[n] = np.nan; cg[n] = -1
+        cce[n] = q_edge[i]; cci[n] = 0
+        for m in range(4):
+            cpl[n, m] = q_place[i, m]
+        n += 1
+        first_dodge = n
+        e = q_edge[i]
+        pl = (q_place[i, 0], q_place[i, 1], q_place[i, 2], q_place[i, 3])
+        f = int(math.ceil(q_f0[i] - 1e-9))
+        base_t = (f - q_f0[i]) / fps      # time of frame f
+        n_cont = 0
+        target = q_target[i]
+        while True:
+            nf = fo[e + 1] - fo[e]
+            if f >= nf:
+                nx = edge_next[e]
+                if nx < 0:
+                    break
+                pl = _compose(pl, edge_end[e, 0], edge_end[e, 1], edge_end[e, 2])
+                f -= nf
+                e = nx
+                n_cont += 1
+                continue
+            tau = base_t
+            if tau > target + 1e-9 or tau > horizon:
+                break
+            g = fo[e] + f
+            for d in range(D):
+                kk = entry_k[g, d]
+                if kk < 0:
+                    continue
+                r = runup_off[d] + kk
+                de = entry_dodge_edge[d]
+                s_loc = math.floor(dodge_t[de, 0] * fps + 0.5)
+                off = (dodge_t[de, 1] if align_end else dodge_t[de, 0]) - s_loc / fps
+                t_run = runup_k[r] / fps
+                t_nat = tau + t_run + off
+                if abs(t_nat - target) <= tol:
+                    pk = 1.0
+                else:
+                    rem = target - tau - off
+                    if rem <= 0:
+                        continue
+                    pk = t_run / rem
+                    if pk < p_min or pk > p_max:
+                        continue
+                    fl = edge_flags[runup_edge[r]]
+                    if pk > 1.0 and not (fl & SPEEDUP_OK):
+                        continue
+                    if pk < 1.0 and not (fl & SLOWDOWN_OK):
+                        continue
+                if n + 1 > cap:
+                    cap *= 2
+                    cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
+                    cp = _growf(cp, cap); ctau = _growf(ctau, cap); cg = _grow(cg, cap)
+                    cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
+                cq[n] = i; cd[n] = d; cr[n] = r; cp[n] = pk; ctau[n] = tau; cg[n] = g
+                cce[n] = e; cci[n] = n_cont
+                cpl[n, 0] = pl[0]; cpl[n, 1] = pl[1]; cpl[n, 2] = pl[2]; cpl[n, 3] = pl[3]
+                n += 1
+            f += 1
+            base_t += 1.0 / fps
+        # keep the per_dodge candidates nearest p = 1 for each dodge
+        if per_dodge > 0 and n > first_dodge:
+            keep = np.zeros(n - first_dodge, np.bool_)
+            for d in range(D):
+                for slot in range(per_dodge):
+                    bi = -1
+                    bv = np.inf
+                    for k in range(first_dodge, n):
+                        if cd[k] != d or keep[k - first_dodge]:
+                            continue
+                        v = abs(math.log(cp[k]))
+                        if v < bv:
+                            bv = v
+                            bi = k
+                    if bi < 0:
+                        break
+                    keep[bi - first_dodge] = True
+            w = first_dodge
+            for k in range(first_dodge, n):
+                if keep[k - first_dodge]:
+                    cq[w] = cq[k]; cd[w] = cd[k]; cr[w] = cr[k]; cp[w] = cp[k]
+                    ctau[w] = ctau[k]; cg[w] = cg[k]; cce[w] = cce[k]; cci[w] = cci[k]
+                    for m in range(4):
+                        cpl[w, m] = cpl[k, m]
+                    w += 1
+            n = w
+    # pass 2: timelines
+    seg_off = np.empty(n + 1, np.int32)
+    path_off = np.empty(n + 1, np.int32)
+    seg_off[0] = 0
+    path_off[0] = 0
+    for k in range(n):
+        ns = 1 + cci[k]
+        npth = cci[k]
+        if cd[k] >= 0:
+            r = cr[k]
+            nch = chain_off[r + 1] - chain_off[r]
+            ns += nch + 1           # chain edges, the dodge edge twice (run-up, dodge)
+            npth += nch
+        else:
+            # plain: continue until the horizon
+            e = cce[k]
+            t = (fo[e + 1] - fo[e] - q_f0[cq[k]]) / fps
+            while t < horizon and edge_next[e] >= 0:
+                e = edge_next[e]
+                ns += 1
+                npth += 1
+                t += (fo[e + 1] - fo[e]) / fps
+        seg_off[k + 1] = seg_off[k] + ns
+        path_off[k + 1] = path_off[k] + npth
+    NS = seg_off[n]
+    seg_edge = np.empty(NS, np.int32)
+    seg_t0 = np.empty(NS)
+    seg_f0 = np.empty(NS)
+    seg_rate = np.empty(NS)
+    seg_place = np.empty((NS, 4))
+    dwin = np.full((n, 2), np.nan)
+    dplace = np.zeros((n, 4))
+    end_t = np.empty(n)
+    path_edges = np.empty(path_off[n], np.int32)
+    entry_seg = np.full(n, -1, np.int64)
+    blend_ok = np.ones(n, np.bool_)
+    dedge = np.full(n, -1, np.int32)
+    for k in range(n):
+        i = cq[k]
+        j = seg_off[k]
+        pj = path_off[k]
+        e = q_edge[i]
+        pl = (q_place[i, 0], q_place[i, 1], q_place[i, 2], q_place[i, 3])
+        t = 0.0
+        f0 = q_f0[i]
+        n_cont = cci[k] if cd[k] >= 0 else seg_off[k + 1] - seg_off[k] - 1
+        for c in range(n_cont + 1):
+            seg_edge[j] = e
+            seg_t0[j] = t
+            seg_f0[j] = f0
+            seg_rate[j] = fps
+            for m in range(4):
+                seg_place[j, m] = pl[m]
+            j += 1
+            if c > 0:
+                path_edges[pj] = e
+                pj += 1
+            t += (fo[e + 1] - fo[e] - f0) / fps
+            if c < n_cont:
+                pl = _compose(pl, edge_end[e, 0], edge_end[e, 1], edge_end[e, 2])
+                e = edge_next[e]
+                f0 = 0.0
+        if cd[k] < 0:
+            end_t[k] = t
+            continue
+        # entry into the run-up at tau
+        d = cd[k]
+        r = cr[k]
+        de = entry_dodge_edge[d]
+        dedge[k] = de
+        pk = cp[k]
+        tau = ctau[k]
+        g = cg[k]
+        ep = (entry_place[g, d, 0], entry_place[g, d, 1], entry_place[g, d, 2],
+              entry_place[g, d, 3])
+        pd = _compose_pl((cpl[k, 0], cpl[k, 1], cpl[k, 2], cpl[k, 3]), ep)   # dodge edge → node
+        for m in range(4):
+            dplace[k, m] = pd[m]
+        rp = (runup_place[r, 0], runup_place[r, 1], runup_place[r, 2], runup_place[r, 3])
+        plc = _compose_pl(pd, rp)
+        entry_seg[k] = j - seg_off[k]
+        rate = fps * pk
+        t = tau
+        s_loc = math.floor(dodge_t[de, 0] * fps + 0.5)
+        for c in range(chain_off[r], chain_off[r + 1]):
+            ce = chain_edge[c]
+            fstart = runup_frame[r] if c == chain_off[r] else 0
+            seg_edge[j] = ce
+            seg_t0[j] = t
+            seg_f0[j] = fstart
+            seg_rate[j] = rate
+            for m in range(4):
+                seg_place[j, m] = plc[m]
+            j += 1
+            path_edges[pj] = ce
+            pj += 1
+            if ce != de:
+                t += (fo[ce + 1] - fo[ce] - fstart) / rate
+                plc = _compose(plc, edge_end[ce, 0], edge_end[ce, 1], edge_end[ce, 2])
+            else:
+                t += (s_loc - fstart) / rate
+                # the dodge at its own speed from its start frame
+                seg_edge[j] = de
+                seg_t0[j] = t
+                seg_f0[j] = s_loc
+                seg_rate[j] = fps
+                for m in range(4):
+                    seg_place[j, m] = plc[m]
+                j += 1
+                dwin[k, 0] = t + dodge_t[de, 0] - s_loc / fps
+                dwin[k, 1] = t + dodge_t[de, 1] - s_loc / fps
+                end_t[k] = t + (fo[de + 1] - fo[de] - s_loc) / fps
+        # blend safety: attack spheres inside the blend vs the reach around both roots
+        ce = cce[k]
+        ga = g
+        ax, az = _apply((cpl[k, 0], cpl[k, 1], cpl[k, 2], cpl[k, 3]), frame_root[ga, 0],
+                        frame_root[ga, 2])
+        rb = fo[runup_edge[r]] + runup_frame[r]
+        bx, bz = _apply(_compose_pl(pd, rp), frame_root[rb, 0], frame_root[rb, 2])
+        sep = math.sqrt((ax - bx) ** 2 + (az - bz) ** 2)
+        lim = reach + sep + clearance
+        for a in range(att_off[i], att_off[i + 1]):
+            ta = att[a, 4]
+            if ta < tau - 1e-9 or ta > tau + blend_s + 1e-9:
+                continue
+            y = att[a, 1]
+            dy = 0.0
+            if y > y_top:
+                dy = y - y_top
+            elif y < 0.0:
+                dy = -y
+            dh = math.sqrt((att[a, 0] - ax) ** 2 + (att[a, 2] - az) ** 2)
+            if math.sqrt(dh * dh + dy * dy) - att[a, 3] < lim:
+                blend_ok[k] = False
+                break
+    return (cq[:n].copy(), dedge, cp[:n].copy(), ctau[:n].copy(), blend_ok, seg_off, seg_edge,
+            seg_t0, seg_f0, seg_rate, seg_place, dwin, dplace, end_t, path_off, path_edges,
+            entry_seg)
+
+
+@nb.njit(cache=True)
+def _grow(a, cap):
+    out = np.empty(cap, a.dtype)
+    out[:a.shape[0]] = a
+    return out
+
+
+@nb.njit(cache=True)
+def _growf(a, cap):
+    out = np.empty(cap, a.dtype)
+    out[:a.shape[0]] = a
+    return out
+
+
+@nb.njit(cache=True)
+def _grow2(a, cap):
+    out = np.empty((cap, a.shape[1]), a.dtype)
+    out[:a.shape[0]] = a
+    return out
+
+
+def body_reach(graph) -> tuple:
+    """``(reach, top)`` metres: the largest horizontal distance of any body sphere's
+    surface from its frame's root, and the highest sphere top, over the graph."""
+    a = graph.arrays
+    sph = a["sphere_frames"]
+    root = a["frame_root"]
+    dx = sph[:, :, 0] - root[:, None, 0]
+    dz = sph[:, :, 2] - root[:, None, 2]
+    reach = float((np.sqrt(dx * dx + dz * dz) + sph[:, :, 3]).max())
+    top = float((sph[:, :, 1] + sph[:, :, 3]).max())
+    return reach, top

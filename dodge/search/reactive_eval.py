@@ -1,0 +1,64 @@
+"""Stages 2–5 for the reactive candidates of a batch (see :mod:`dodge.search.reactive`).
+
+The candidates of all queries are enumerated in one numba call, those whose
+entry blend meets the attack are dropped (counted as not retimable), and
+the rest go through the same pruning, distance and choice as graph paths
+(:func:`dodge.search.batch.evaluate_timelines`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .batch import NO_PATH, NO_TIMING, BatchResult, evaluate_timelines
+from .reactive import enumerate_reactive
+
+
+def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
+    """Reactive candidates of prepared queries ``qs`` (rows ``rows`` of ``out``)."""
+    cfg = engine.config
+    nq = len(qs)
+    if nq == 0:
+        return
+    rx = engine._rx
+    q_edge = np.fromiter((q["edge"] for q in qs), np.int64, nq)
+    q_f0 = np.fromiter((q["f0"] for q in qs), np.float64, nq)
+    q_place = np.array([q["cur_place"] for q in qs], np.float64).reshape(nq, 4)
+    q_target = np.fromiter((q["t_align"] for q in qs), np.float64, nq)
+    atts = [q["att"] for q in qs]
+    att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int64)
+    att = np.ascontiguousarray(np.concatenate(atts), np.float64)
+    per = 0 if exhaustive else int(cfg.per_dodge)
+    (cq, dedge, p, tau, blend_ok, seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dwin,
+     dplace, end_t, path_off, path_edges, entry_seg) = enumerate_reactive(
+        q_edge, q_f0, q_place, q_target, att, att_off, rx["fo"], rx["edge_end"], rx["edge_next"],
+        rx["edge_flags"], rx["frame_root"], rx["entry_k"], rx["entry_place"],
+        rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
+        rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
+        engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps, cfg.align == "arrival",
+        per, engine.blend_s, engine._reach, cfg.clearance, engine._top)
+    out.candidates[rows] += np.bincount(cq, minlength=nq).astype(np.int32)
+    out.t_align[rows] = q_target
+    out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
+    out.reason[rows] = NO_PATH
+    keep = np.nonzero(blend_ok)[0]
+    out.after_timing[rows] += np.bincount(cq[keep], minlength=nq).astype(np.int32)
+    has = np.bincount(cq, minlength=nq) > 0
+    out.reason[rows[has]] = NO_TIMING
+    if keep.size == 0:
+        return
+    if keep.size < len(cq):
+        lens = seg_off[keep + 1] - seg_off[keep]
+        so = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+        sel = np.repeat(seg_off[keep] - so[:-1], lens) + np.arange(so[-1])
+        pl = path_off[keep + 1] - path_off[keep]
+        po = np.concatenate([[0], np.cumsum(pl)]).astype(np.int32)
+        psel = np.repeat(path_off[keep] - po[:-1], pl) + np.arange(po[-1])
+        seg_edge, seg_t0, seg_f0, seg_rate, seg_place = (x[sel] for x in (
+            seg_edge, seg_t0, seg_f0, seg_rate, seg_place))
+        path_edges = path_edges[psel]
+        seg_off, path_off = so, po
+        cq, dedge, p, tau, dwin, dplace, end_t, entry_seg = (x[keep] for x in (
+            cq, dedge, p, tau, dwin, dplace, end_t, entry_seg))
+    evaluate_timelines(engine, qs, cq, p, dedge, seg_off, seg_edge, seg_t0, seg_f0, seg_rate,
+                       seg_place, dwin, dplace, end_t, path_off, path_edges, exhaustive, out,
+                       rows, entry_seg=entry_seg, entry_tau=tau)
