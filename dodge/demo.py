@@ -31,7 +31,10 @@ def graph_for(motion_set_factory, key: dict, rebuild=False, progress=True, graph
     from .graph.io import load_graph
     from .search.grid import build_grids
     from .errors import GraphFileError
-    text = json.dumps(dict(key, version=__version__), sort_keys=True)
+    from dataclasses import asdict
+    from .graph.config import GraphConfig
+    cfg = asdict(graph_config or GraphConfig())
+    text = json.dumps(dict(key, version=__version__, config=cfg), sort_keys=True, default=list)
     h = hashlib.sha256(text.encode()).hexdigest()[:16]
     path = cache_dir() / f"graph-{h}.dodge"
     if path.exists() and not rebuild:

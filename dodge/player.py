@@ -40,6 +40,7 @@ class Player:
         self._calm = (a["edge_dodge"] < 0) & (a["edge_attack"] < 0)
         self._dur = self.graph.edge_duration
         self.last_result = None
+        self.plan = None         # a found result being played: its timeline and the time into it
 
     def _next_edge(self):
         if self.queue:
@@ -57,8 +58,23 @@ class Player:
         if not (np.isfinite(dt) and dt >= 0):
             raise ValueError(f"Player.step: dt must be a finite number of seconds >= 0, got {dt}")
         self.time += dt
-        e, t, tr = self.state.edge, self.state.time, np.asarray(self.state.transform)
         left = dt
+        if self.plan is not None:
+            seg = self.plan["seg"]
+            self.plan["t"] += dt
+            tp = self.plan["t"]
+            if tp < seg["end_t"]:
+                self.state = self._plan_state(tp)
+                return self.state
+            # the plan is over: continue from the end of its last edge
+            left = tp - seg["end_t"]
+            st = self._plan_state(seg["end_t"])
+            self.plan = None
+            self.rate = 1.0
+            e, tr = st.edge, np.asarray(st.transform)
+            t = float(self._dur[e])
+        else:
+            e, t, tr = self.state.edge, self.state.time, np.asarray(self.state.transform)
         while True:
             remain = (self._dur[e] - t) / self.rate      # real seconds to the edge's end
             if left < remain:
@@ -72,20 +88,46 @@ class Player:
         return self.state
 
     def attack(self, attack):
-        """Search for a dodge of ``attack`` (times from now) and queue it if found."""
+        """Search for a dodge of ``attack`` (times from now) and play it if found.
+
+        The found result's timeline (retimed edges, a reactive entry and its
+        blend) is played exactly as :meth:`dodge.Engine.synthesize` renders
+        it; afterwards the default policy goes on from the end of its last edge.
+        """
+        if self.plan is not None:          # searching mid-plan: from where the plan is now
+            self.state = self._plan_state(self.plan["t"])
+            self.plan = None
         res = self.engine.dodge(self.state, attack)
         self.last_result = res
         if res.found:
-            seg = res.segments
-            fps = self.graph.fps
-            self.rate = float(seg["rate"][0] / fps)
-            self.queue = [(int(e), float(r / fps))
-                          for e, r in zip(seg["edge"][1:], seg["rate"][1:])]
+            self.plan = dict(seg=res.segments, t=0.0)
+            self.queue = []
         return res
+
+    def _plan_state(self, t: float) -> State:
+        """The :class:`State` at time ``t`` (s) of the plan's timeline."""
+        seg = self.plan["seg"]
+        fps = self.graph.fps
+        k = int(np.clip(np.searchsorted(seg["t0"], t, side="right") - 1, 0, len(seg["t0"]) - 1))
+        e = int(seg["edge"][k])
+        f = seg["f0"][k] + (t - seg["t0"][k]) * seg["rate"][k]
+        et = float(np.clip(f / fps, 0.0, self._dur[e]))
+        c, s_, tx, tz = (float(v) for v in seg["place"][k])
+        tr = T2.compose(np.asarray(seg["w_node"]), [tx, tz, np.arctan2(s_, c)])
+        return State(e, et, tuple(tr))
 
     def pose(self) -> np.ndarray:
         """Current joint positions ``(J, 3)`` float32, metres, world frame."""
         g = self.graph
+        if self.plan is not None:
+            from .search.synth import sample_segments
+            seg = self.plan["seg"]
+            root, rot = sample_segments(g, seg, np.array([self.plan["t"]]))
+            w = np.asarray(seg["w_node"], np.float64)
+            root_w = T2.apply_points(w, root)
+            rot = np.array(rot)
+            rot[:, 0] = Q.multiply(T2.yaw_quat(w[2]), rot[:, 0])
+            return forward_kinematics(g.skeleton, root_w, Q.normalize(rot))[0][0]
         a = g.arrays
         o = a["frame_offsets"]
         e = self.state.edge

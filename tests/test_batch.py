@@ -7,6 +7,7 @@ import pytest
 from dodge.attacks import AttackBatch
 from dodge.backends import available_backends
 from dodge.demo import random_queries
+from dodge.search.batch import SOURCES
 from dodge.search.engine import Engine
 
 BACKENDS = [n for n in ("numpy", "numba", "opencl") if available_backends().get(n) == ""]
@@ -29,7 +30,7 @@ def test_batch_equals_single(boxing_graph, batch_queries, backend):
     for i, (st, b) in enumerate(zip(states, balls)):
         r = eng.dodge(st, b)
         assert r.found == bool(out.found[i]), i
-        assert r.source == ("grid", "full", "exhaustive")[out.source[i]]
+        assert r.source == SOURCES[out.source[i]]
         if r.found:
             assert np.array_equal(r.path, out.path(i))
             assert r.V == out.V[i] and r.p == out.p[i]

@@ -144,7 +144,7 @@ def test_alignment_moment_is_met_within_a_frame(boxing_graph, align):
     """Where a dodge is found, the synthesised motion is at the dodge's alignment pose at
     t_align."""
     g = boxing_graph
-    eng = Engine(g, backend="numba", config=SearchConfig(align=align))
+    eng = Engine(g, backend="numba", config=SearchConfig(align=align, entries=False))
     rng = np.random.default_rng(5)
     a = g.arrays
     pos = g.local_positions()
@@ -165,7 +165,8 @@ def test_alignment_moment_is_met_within_a_frame(boxing_graph, align):
         ball = Attack.ball(origin, tgt, speed=3.0 / t_hit if align == "arrival" else 6.0,
                            t0=0.0 if align == "arrival" else t_hit, fps=240)
         r = eng.dodge(st, ball)
-        if not r.found or r.kind != "dodge" or r.dodge_edge != e:
+        # (the ball misses the body: the path holds a dodge but is an evasion, Va = 1)
+        if not r.found or r.dodge_edge != e:
             continue
         clip = eng.synthesize(st, r, fps=g.fps)
         # find the synthesised frame closest in pose to the dodge's alignment frame

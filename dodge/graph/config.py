@@ -78,7 +78,7 @@ class GraphConfig:
     max_out: int = 6
     max_in: int = 6
     max_edge_s: float = 0.5
-    entry_threshold: float = 0.10
+    entry_threshold: float = 0.15
     entry_blend_s: float = 0.1
     entry_runup_s: float = 0.3
     entries: bool = True

@@ -36,6 +36,9 @@ class SearchConfig:
         before the graph search; False gives the paper's search alone.
     per_dodge : int: reactive candidates kept per (query, dodge), those with
         p nearest 1 (0: all).
+    align_shifts : tuple of float, seconds: a reactive dodge's alignment
+        point may meet the alignment moment shifted by each of these (a
+        dodge holds its furthest pose for a moment; earlier is safer).
     graph_fallback : bool: run the graph search for queries the reactive
         candidates leave without a safe path.
     """
@@ -54,7 +57,8 @@ class SearchConfig:
     max_paths: int = 20000
     grid: GridConfig = field(default_factory=GridConfig)
     entries: bool = True
-    per_dodge: int = 3
+    per_dodge: int = 2
+    align_shifts: tuple = (0.0, -0.05, -0.1, -0.15, 0.05, 0.1)
     graph_fallback: bool = True
 
     def __post_init__(self):

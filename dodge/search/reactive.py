@@ -67,12 +67,14 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                        fo, edge_end, edge_next, edge_flags, frame_root, entry_k, entry_place,
                        entry_dodge_edge, runup_off, runup_edge, runup_frame, runup_k, runup_place,
                        chain_off, chain_edge, dodge_t, fps, horizon, p_min, p_max, tol,
-                       align_end, per_dodge, blend_s, reach, clearance, y_top):
+                       align_end, per_dodge, blend_s, reach, clearance, y_top, shifts):
     """Candidates of every query (module docstring).
 
     Per query ``i``: ``q_edge``, ``q_f0`` (frames), ``q_place (n, 4)`` (the
     current edge's frame in the node frame), ``q_target`` (s) the alignment
-    moment; ``att (NA, 5)`` node frame, CSR ``att_off``.
+    moment; ``att (NA, 5)`` node frame, CSR ``att_off``.  ``shifts (S,)``
+    seconds: the dodge's alignment point may meet the alignment moment
+    shifted by each of these (a dodge holds its furthest pose for a while).
 
     Returns ``(cq, cd, cp, ctau, code_blend, seg_off, seg_edge, seg_t0,
     seg_f0, seg_rate, seg_place, dwin, dplace, end_t, path_off, path_edges,
@@ -95,6 +97,8 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
     cce = np.empty(cap, np.int64)      # its edge
     cci = np.empty(cap, np.int64)      # number of continuation edges after the current one
     cpl = np.empty((cap, 4))           # placement of that edge in the node frame
+    csh = np.empty(cap, np.int64)      # alignment shift index
+    NSH = shifts.shape[0]
     n = 0
     for i in range(nq):
         # plain continuation candidate
@@ -103,6 +107,8 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
             cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
             cp = _growf(cp, cap); ctau = _growf(ctau, cap); cg = _grow(cg, cap)
             cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
+            csh = _grow(csh, cap)
+        csh[n] = 0
         cq[n] = i; cd[n] = -1; cr[n] = -1; cp[n] = 1.0; ctau[n] = np.nan; cg[n] = -1
         cce[n] = q_edge[i]; cci[n] = 0
         for m in range(4):
@@ -140,40 +146,45 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                 off = (dodge_t[de, 1] if align_end else dodge_t[de, 0]) - s_loc / fps
                 t_run = runup_k[r] / fps
                 t_nat = tau + t_run + off
-                if abs(t_nat - target) <= tol:
-                    pk = 1.0
-                else:
-                    rem = target - tau - off
-                    if rem <= 0:
-                        continue
-                    pk = t_run / rem
-                    if pk < p_min or pk > p_max:
-                        continue
-                    fl = edge_flags[runup_edge[r]]
-                    if pk > 1.0 and not (fl & SPEEDUP_OK):
-                        continue
-                    if pk < 1.0 and not (fl & SLOWDOWN_OK):
-                        continue
-                if n + 1 > cap:
-                    cap *= 2
-                    cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
-                    cp = _growf(cp, cap); ctau = _growf(ctau, cap); cg = _grow(cg, cap)
-                    cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
-                cq[n] = i; cd[n] = d; cr[n] = r; cp[n] = pk; ctau[n] = tau; cg[n] = g
-                cce[n] = e; cci[n] = n_cont
-                cpl[n, 0] = pl[0]; cpl[n, 1] = pl[1]; cpl[n, 2] = pl[2]; cpl[n, 3] = pl[3]
-                n += 1
+                fl = edge_flags[runup_edge[r]]
+                for si in range(NSH):
+                    tg = target + shifts[si]
+                    if abs(t_nat - tg) <= tol:
+                        pk = 1.0
+                    else:
+                        rem = tg - tau - off
+                        if rem <= 0:
+                            continue
+                        pk = t_run / rem
+                        if pk < p_min or pk > p_max:
+                            continue
+                        if pk > 1.0 and not (fl & SPEEDUP_OK):
+                            continue
+                        if pk < 1.0 and not (fl & SLOWDOWN_OK):
+                            continue
+                    if n + 1 > cap:
+                        cap *= 2
+                        cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
+                        cp = _growf(cp, cap); ctau = _growf(ctau, cap); cg = _grow(cg, cap)
+                        cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
+                        csh = _grow(csh, cap)
+                    cq[n] = i; cd[n] = d; cr[n] = r; cp[n] = pk; ctau[n] = tau; cg[n] = g
+                    cce[n] = e; cci[n] = n_cont; csh[n] = si
+                    cpl[n, 0] = pl[0]; cpl[n, 1] = pl[1]; cpl[n, 2] = pl[2]; cpl[n, 3] = pl[3]
+                    n += 1
             f += 1
             base_t += 1.0 / fps
         # keep the per_dodge candidates nearest p = 1 for each dodge
         if per_dodge > 0 and n > first_dodge:
             keep = np.zeros(n - first_dodge, np.bool_)
-            for d in range(D):
+            for dsh in range(D * NSH):
+                d = dsh // NSH
+                sh = dsh % NSH
                 for slot in range(per_dodge):
                     bi = -1
                     bv = np.inf
                     for k in range(first_dodge, n):
-                        if cd[k] != d or keep[k - first_dodge]:
+                        if cd[k] != d or csh[k] != sh or keep[k - first_dodge]:
                             continue
                         v = abs(math.log(cp[k]))
                         if v < bv:
@@ -187,6 +198,7 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                 if keep[k - first_dodge]:
                     cq[w] = cq[k]; cd[w] = cd[k]; cr[w] = cr[k]; cp[w] = cp[k]
                     ctau[w] = ctau[k]; cg[w] = cg[k]; cce[w] = cce[k]; cci[w] = cci[k]
+                    csh[w] = csh[k]
                     for m in range(4):
                         cpl[w, m] = cpl[k, m]
                     w += 1

@@ -35,7 +35,8 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
         rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
         rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
         engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps, cfg.align == "arrival",
-        per, engine.blend_s, engine._reach, cfg.clearance, engine._top)
+        per, engine.blend_s, engine._reach, cfg.clearance, engine._top,
+        np.asarray(cfg.align_shifts, np.float64))
     out.candidates[rows] += np.bincount(cq, minlength=nq).astype(np.int32)
     out.t_align[rows] = q_target
     out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
