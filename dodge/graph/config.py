@@ -56,6 +56,10 @@ class GraphConfig:
         Length of the entry blend (seconds, at most 0.15 by default design).
     entry_runup_s : float
         How far before a dodge's annotated start an entry may land (seconds).
+    entry_min_runup_s : float
+        How close to a dodge's annotated start an entry may land (seconds;
+        the blend may overlap the dodge's first frames when this is below
+        ``entry_blend_s``).
     entries : bool
         Compute the reactive entries at build time.
     """
@@ -81,6 +85,7 @@ class GraphConfig:
     entry_threshold: float = 0.15
     entry_blend_s: float = 0.1
     entry_runup_s: float = 0.3
+    entry_min_runup_s: float = 0.05
     entries: bool = True
 
     def __post_init__(self):

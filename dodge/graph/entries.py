@@ -113,7 +113,7 @@ def calm_frames(a, fps: float, margin_s: float = 0.05) -> np.ndarray:
     return calm
 
 
-def _runups(a, fps, B, kmax):
+def _runups(a, fps, kmin, kmax):
     """Run-up entry frames of every dodge edge (CSR; see module docstring)."""
     kind, clip = a["edge_kind"], a["edge_clip"]
     f0, fto = a["edge_frame0"], a["edge_frame_to"]
@@ -141,7 +141,7 @@ def _runups(a, fps, B, kmax):
             chain.insert(0, prv)
             cur = prv
         n_here = 0
-        for k in range(B, min(kmax, len(frames)) + 1):
+        for k in range(kmin, min(kmax, len(frames)) + 1):
             ed, f = frames[k - 1]
             r_edge.append(ed)
             r_frame.append(f)
@@ -211,14 +211,18 @@ def _windows(pos, fo, edge, frame, nxt, ends, B, step, chain_place, use_place):
 
 
 @nb.njit(cache=True, parallel=True)
-def _best_entries(win_a, calm, win_b, b_off, w, thresh):
+def _best_entries(win_a, calm, win_b, b_off, w, thresh, feet):
     """Per frame and dodge, the best run-up entry under ``thresh`` (m RMS).
 
     ``win_a (TF, S, J, 3)`` continuation windows (edge-local), ``win_b (R, S,
     J, 3)`` run-up windows (dodge edge frame), ``w (J,)`` joint weights.
     Returns ``k (TF, D) int16``, ``dist (TF, D) float32``, ``place (TF, D, 4)``.
     Optimal alignment: rotation about +Y and a ground translation maximising
-    the weighted correlation of the point clouds (closed form).
+    the weighted correlation of the point clouds (closed form).  The
+    placement then keeps that rotation but moves the run-up so that the
+    support foot (of ``feet``, the lower one in the continuation's first
+    frame) lands where it stands in the continuation: the foot stays
+    planted through the blend.
     """
     TF, S, J, _ = win_a.shape
     D = b_off.shape[0] - 1
@@ -298,11 +302,19 @@ def _best_entries(win_a, calm, win_b, b_off, w, thresh):
                 r = b_off[d] + bk
                 kout[g, d] = bk
                 dout[g, d] = math.sqrt(max(best, 0.0) / wsum)
-                # t = mean_a - R mean_b, R(x, z) = (c x + s z, -s x + c z)
+                # t = anchor_a - R anchor_b, R(x, z) = (c x + s z, -s x + c z)
+                ax_, az_, bx_, bz_ = amx, amz, bmx[r], bmz[r]
+                if feet.shape[0] > 0:
+                    fj = feet[0]
+                    for q in range(feet.shape[0]):
+                        if win_a[g, 0, feet[q], 1] < win_a[g, 0, fj, 1]:
+                            fj = feet[q]
+                    ax_, az_ = win_a[g, 0, fj, 0], win_a[g, 0, fj, 2]
+                    bx_, bz_ = win_b[r, 0, fj, 0], win_b[r, 0, fj, 2]
                 pout[g, d, 0] = bc
                 pout[g, d, 1] = bs
-                pout[g, d, 2] = amx - (bc * bmx[r] + bs * bmz[r])
-                pout[g, d, 3] = amz - (-bs * bmx[r] + bc * bmz[r])
+                pout[g, d, 2] = ax_ - (bc * bx_ + bs * bz_)
+                pout[g, d, 3] = az_ - (-bs * bx_ + bc * bz_)
     return kout, dout, pout
 
 
@@ -325,10 +337,11 @@ def attach_entries(graph, config=None) -> dict:
     K = int(graph.meta.get("window_frames", config.window_frames(fps)))
     B = max(2, int(round(config.entry_blend_s * fps)))
     kmax = max(B, int(round(config.entry_runup_s * fps)))
+    kmin = max(1, int(round(config.entry_min_runup_s * fps)))
     step = max(1, int(round(fps / 30.0)))
     nxt = next_edges(a, K)
     calm = calm_frames(a, fps, config.action_margin_s)
-    (dedge, off, r_edge, r_frame, r_k, r_place, ch_off, ch_edge) = _runups(a, fps, B, kmax)
+    (dedge, off, r_edge, r_frame, r_k, r_place, ch_off, ch_edge) = _runups(a, fps, kmin, kmax)
     pos = graph.local_positions().astype(np.float64)
     fo = a["frame_offsets"]
     ends = a["edge_end"].astype(np.float64)
@@ -347,7 +360,11 @@ def attach_entries(graph, config=None) -> dict:
     win_b = _windows(pos, fo64, r_edge.astype(np.int64), r_frame.astype(np.int64), nxt, ends, B,
                      step, r_place.astype(np.float64), True)
     if len(dedge):
-        k, dist, place = _best_entries(win_a, calm, win_b, off, w, float(config.entry_threshold))
+        feet = np.array([sk.index(nm) for nm in ("LeftFoot", "RightFoot", "LeftAnkle",
+                                                  "RightAnkle", "lfoot", "rfoot")
+                         if sk.has(nm)][:2], np.int64)
+        k, dist, place = _best_entries(win_a, calm, win_b, off, w, float(config.entry_threshold),
+                                       feet)
     else:
         k = np.zeros((TF, 0), np.int16)
         dist = np.zeros((TF, 0), np.float32)

@@ -164,7 +164,8 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
 
 def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
                        seg_rate, seg_place, dwin, dplace, end_t, path_off, path_edges,
-                       exhaustive, out: BatchResult, rows, entry_seg=None, entry_tau=None):
+                       exhaustive, out: BatchResult, rows, entry_seg=None, entry_tau=None,
+                       prune=None):
     """Stages 4–5 and the choice for retimed candidates of queries ``rows``.
 
     Every candidate is a timeline (CSR segments as
@@ -175,6 +176,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     candidates also give ``entry_seg`` (index in their timeline of the first
     run-up segment, -1 none) and ``entry_tau`` (s).  Fills ``out[rows]``
     (after_pruning, evaluated, safe, reason and the chosen candidates).
+    ``prune``: drop dodge candidates whose body-always region meets the
+    attack (default: unless ``exhaustive``).
     """
     cfg = engine.config
     a = engine.graph.arrays
@@ -204,7 +207,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
         avoid = cnt["avoid"].sum(axis=1)
         attk = cnt["attack"].sum(axis=1)
         Va[di] = np.where(attk > 0, 1.0 - avoid / np.maximum(attk, 1), 1.0)
-        if not exhaustive:
+        if (not exhaustive) if prune is None else prune:
             alive[di[body > 0]] = False
     out.after_pruning[rows] = np.bincount(qidx[alive], minlength=nq)
     had = out.after_timing[rows] > 0

@@ -39,6 +39,8 @@ class SearchConfig:
     align_shifts : tuple of float, seconds: a reactive dodge's alignment
         point may meet the alignment moment shifted by each of these (a
         dodge holds its furthest pose for a moment; earlier is safer).
+    prune_entries : bool: slab-mask pruning of reactive candidates too (the
+        exact distance decides either way; pruning only saves time).
     graph_fallback : bool: run the graph search for queries the reactive
         candidates leave without a safe path.
     """
@@ -57,9 +59,10 @@ class SearchConfig:
     max_paths: int = 20000
     grid: GridConfig = field(default_factory=GridConfig)
     entries: bool = True
-    per_dodge: int = 2
+    per_dodge: int = 1
     align_shifts: tuple = (0.0, -0.05, -0.1, -0.15, 0.05, 0.1)
-    graph_fallback: bool = True
+    prune_entries: bool = False
+    graph_fallback: bool = False
 
     def __post_init__(self):
         if self.align not in ALIGN_MODES:

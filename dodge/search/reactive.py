@@ -174,33 +174,31 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                     n += 1
             f += 1
             base_t += 1.0 / fps
-        # keep the per_dodge candidates nearest p = 1 for each dodge
-        if per_dodge > 0 and n > first_dodge:
-            keep = np.zeros(n - first_dodge, np.bool_)
-            for dsh in range(D * NSH):
-                d = dsh // NSH
-                sh = dsh % NSH
-                for slot in range(per_dodge):
-                    bi = -1
-                    bv = np.inf
-                    for k in range(first_dodge, n):
-                        if cd[k] != d or csh[k] != sh or keep[k - first_dodge]:
-                            continue
-                        v = abs(math.log(cp[k]))
-                        if v < bv:
-                            bv = v
-                            bi = k
-                    if bi < 0:
-                        break
-                    keep[bi - first_dodge] = True
+        # keep the per_dodge candidates nearest p = 1 for each (dodge, shift)
+        m = n - first_dodge
+        if per_dodge > 0 and m > 0:
+            key = np.empty(m)
+            for k in range(first_dodge, n):
+                key[k - first_dodge] = (cd[k] * NSH + csh[k]) * 10.0 + abs(math.log(cp[k]))
+            order = np.argsort(key, kind="mergesort")
+            keep = np.zeros(m, np.bool_)
+            run = 0
+            prev = -1
+            for o in range(m):
+                k = first_dodge + order[o]
+                grp = cd[k] * NSH + csh[k]
+                run = run + 1 if grp == prev else 1
+                prev = grp
+                if run <= per_dodge:
+                    keep[order[o]] = True
             w = first_dodge
             for k in range(first_dodge, n):
                 if keep[k - first_dodge]:
                     cq[w] = cq[k]; cd[w] = cd[k]; cr[w] = cr[k]; cp[w] = cp[k]
                     ctau[w] = ctau[k]; cg[w] = cg[k]; cce[w] = cce[k]; cci[w] = cci[k]
                     csh[w] = csh[k]
-                    for m in range(4):
-                        cpl[w, m] = cpl[k, m]
+                    for mm in range(4):
+                        cpl[w, mm] = cpl[k, mm]
                     w += 1
             n = w
     # pass 2: timelines

@@ -62,4 +62,5 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
             cq, dedge, p, tau, dwin, dplace, end_t, entry_seg))
     evaluate_timelines(engine, qs, cq, p, dedge, seg_off, seg_edge, seg_t0, seg_f0, seg_rate,
                        seg_place, dwin, dplace, end_t, path_off, path_edges, exhaustive, out,
-                       rows, entry_seg=entry_seg, entry_tau=tau)
+                       rows, entry_seg=entry_seg, entry_tau=tau,
+                       prune=cfg.prune_entries and not exhaustive)
