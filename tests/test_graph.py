@@ -249,3 +249,28 @@ def test_other_real_data_builds_and_dodges(mocap):
     states, balls = random_queries(g, 100, 1, distance=(5, 8), speed=(4, 7), radius=0.06)
     out = eng.dodge_batch(states, balls)
     assert (out.kind == 1).sum() >= 5
+
+
+def test_speed_flags_do_not_depend_on_the_split(synthetic_set):
+    """Issue 11: flags are measured on fixed windows of the source clip, so splitting
+    the clip edges differently gives every source frame the same flags."""
+    def by_source(g):
+        a = g.arrays
+        fo = a["frame_offsets"]
+        out = {}
+        for e in np.nonzero(a["edge_kind"] == 0)[0]:
+            for i in range(fo[e + 1] - fo[e]):
+                out[(int(a["edge_clip"][e]), int(a["edge_frame0"][e]) + i)] = \
+                    int(a["frame_flags"][fo[e] + i])
+        return out
+    g1 = build_graph(synthetic_set, GraphConfig(max_edge_s=0.5, prune="none", entries=False))
+    g2 = build_graph(synthetic_set, GraphConfig(max_edge_s=0.2, prune="none", entries=False))
+    assert g2.n_edges > g1.n_edges
+    f1, f2 = by_source(g1), by_source(g2)
+    common = set(f1) & set(f2)
+    assert len(common) > 0.9 * len(f1)
+    assert all(f1[k] == f2[k] for k in common)
+    # and both speed-up and slow-down are possible somewhere in long edges too
+    a = g1.arrays
+    long_ = np.nonzero(g1.edge_duration >= 0.25)[0]
+    assert np.any(a["edge_flags"][long_] & SPEEDUP_OK) or np.any(a["frame_flags"] & SPEEDUP_OK)

@@ -80,7 +80,7 @@ def earliest_reactive(engine, state, horizon=2.0):
         ok = np.nonzero(k >= 0)[0]
         if ok.size:
             r = a["runup_offsets"][ok] + k[ok]
-            fl = a["edge_flags"][a["runup_edge"][r]]
+            fl = a["runup_flags"][r]
             from ..graph.speed import SPEEDUP_OK
             p = np.where(fl & SPEEDUP_OK, pmax, 1.0)
             t = tau + a["runup_k"][r] / (fps * p) + peak[ok]

@@ -18,7 +18,7 @@ from . import edges as EG
 from .config import GraphConfig
 from .model import MotionGraph
 from .prune import choose_component
-from .speed import TRANSITION, speed_flags
+from .speed import TRANSITION, edge_flags_of, frame_speed_flags
 
 __all__ = ["build_graph"]
 
@@ -264,13 +264,28 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     arrays.update(edge_dodge=edge_dodge, edge_attack=edge_attack,
                   edge_dodge_t=edge_dodge_t, edge_attack_t=edge_attack_t)
 
-    # 5. speed flags (end effectors in the edge frame)
+    # 5. speed flags: per frame, over windows of the source motion (clip edges: the
+    # source clip, so a split never changes them; transitions: their own frames)
     from ..motion.skeleton import forward_kinematics
-    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"])[0]
     eff = [skel.index(n) for n in cfg.end_effectors if skel.has(n)]
     if not eff:
         eff = [j for j in range(skel.n_joints) if not skel.children(j)]
-    flags = speed_flags(local_pos[:, eff], arrays["frame_offsets"], fps, cfg)
+    clip_flags = [frame_speed_flags(p[:, eff], fps, cfg) for p in positions]
+    fo = arrays["frame_offsets"]
+    frame_flags = np.zeros(int(fo[-1]), np.uint8)
+    trans = np.nonzero(arrays["edge_kind"] == 1)[0]
+    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"])[0] \
+        if trans.size else None
+    for e in range(E):
+        n = int(fo[e + 1] - fo[e])
+        if arrays["edge_kind"][e] == 0:
+            f0 = int(arrays["edge_frame0"][e])
+            frame_flags[fo[e]:fo[e + 1]] = clip_flags[int(arrays["edge_clip"][e])][f0:f0 + n]
+        else:
+            frame_flags[fo[e]:fo[e + 1]] = frame_speed_flags(local_pos[fo[e]:fo[e + 1]][:, eff],
+                                                             fps, cfg)
+    arrays["frame_flags"] = frame_flags
+    flags = edge_flags_of(frame_flags, fo)
     flags[arrays["edge_kind"] == 1] |= TRANSITION
     arrays["edge_flags"] = flags
     prog.stage("flags")

@@ -38,7 +38,9 @@ class GraphConfig:
     speed_window_s, slow_m, fast_m, static_m : float
         Speed flags of DESIGN §4: an edge is *slow* if no end effector moves
         ``slow_m`` within any ``speed_window_s`` window, *fast* if one moves
-        ``fast_m``, *static* if none moves ``static_m`` over the whole edge.
+        ``fast_m``, *static* if none moves ``static_m`` within
+        ``static_window_s``.  Windows are centred on each frame of the source
+        clip, so flags do not depend on where edges are split.
     end_effectors : tuple of str
         Joint names measured for speed flags (those present are used).
     max_out, max_in : int
@@ -73,6 +75,7 @@ class GraphConfig:
     action_margin_s: float = 0.05
     prune: str = "largest"
     speed_window_s: float = 0.25
+    static_window_s: float = 1.0
     slow_m: float = 0.08
     fast_m: float = 0.20
     static_m: float = 0.05

@@ -17,6 +17,9 @@ What is precomputed here (graph arrays, saved with the graph):
     frame of the entry frame, ``k`` = frames before the dodge start, and the
     placement ``(c, s, tx, tz)`` of that edge's local frame in the dodge
     edge's local frame (metres).
+``runup_flags (R,) uint8``
+    Speed flags the whole run-up from that frame to the dodge start shares
+    (per-frame flags of :mod:`dodge.graph.speed`, all frames).
 ``runup_chain_offsets (R+1,) int32``, ``runup_chain_edge``
     Per entry frame, the edges played from it up to and including the dodge
     edge, in order (the first is ``runup_edge``).
@@ -53,6 +56,7 @@ from .. import transform2d as T2
 __all__ = ["attach_entries", "has_entries", "calm_frames", "next_edges"]
 
 ENTRY_KEYS = ("entry_dodge_edge", "runup_offsets", "runup_edge", "runup_frame", "runup_k",
+              "runup_flags",
               "runup_place", "runup_chain_offsets", "runup_chain_edge", "entry_k", "entry_dist",
               "entry_place", "edge_next", "frame_calm")
 
@@ -123,7 +127,9 @@ def _runups(a, fps, kmin, kmax):
     for e in np.nonzero(kind == 0)[0]:
         by_end[(int(clip[e]), int(fto[e]))] = int(e)
     dodges = np.nonzero(a["edge_dodge"] >= 0)[0]
+    ff = a.get("frame_flags")
     keep_d, off, r_edge, r_frame, r_k, r_place, ch_off, ch_edge = [], [0], [], [], [], [], [0], []
+    r_flags = []
     for e in dodges:
         s_loc = int(round(float(a["edge_dodge_t"][e, 0]) * fps))
         # frames before the start, walking back: (edge, local frame, chain edges, placement)
@@ -141,8 +147,13 @@ def _runups(a, fps, kmin, kmax):
             chain.insert(0, prv)
             cur = prv
         n_here = 0
+        # what the run-up from k frames before the start may do: what all its frames allow
+        fl = np.array([ff[fo[x] + y] if ff is not None else a["edge_flags"][x]
+                       for x, y in frames], np.uint8)
+        acc = np.bitwise_and.accumulate(fl) if fl.size else fl
         for k in range(kmin, min(kmax, len(frames)) + 1):
             ed, f = frames[k - 1]
+            r_flags.append(int(acc[k - 1]))
             r_edge.append(ed)
             r_frame.append(f)
             r_k.append(k)
@@ -157,7 +168,8 @@ def _runups(a, fps, kmin, kmax):
     return (np.asarray(keep_d, np.int32), np.asarray(off, np.int32),
             np.asarray(r_edge, np.int32), np.asarray(r_frame, np.int32),
             np.asarray(r_k, np.int32), np.asarray(r_place, np.float32).reshape(-1, 4),
-            np.asarray(ch_off, np.int32), np.asarray(ch_edge, np.int32))
+            np.asarray(ch_off, np.int32), np.asarray(ch_edge, np.int32),
+            np.asarray(r_flags, np.uint8))
 
 
 @nb.njit(cache=True)
@@ -341,7 +353,8 @@ def attach_entries(graph, config=None) -> dict:
     step = max(1, int(round(fps / 30.0)))
     nxt = next_edges(a, K)
     calm = calm_frames(a, fps, config.action_margin_s)
-    (dedge, off, r_edge, r_frame, r_k, r_place, ch_off, ch_edge) = _runups(a, fps, kmin, kmax)
+    (dedge, off, r_edge, r_frame, r_k, r_place, ch_off, ch_edge,
+     r_flags) = _runups(a, fps, kmin, kmax)
     pos = graph.local_positions().astype(np.float64)
     fo = a["frame_offsets"]
     ends = a["edge_end"].astype(np.float64)
@@ -370,7 +383,7 @@ def attach_entries(graph, config=None) -> dict:
         dist = np.zeros((TF, 0), np.float32)
         place = np.zeros((TF, 0, 4), np.float32)
     a.update(entry_dodge_edge=dedge, runup_offsets=off, runup_edge=r_edge, runup_frame=r_frame,
-             runup_k=r_k, runup_place=r_place, runup_chain_offsets=ch_off,
+             runup_k=r_k, runup_place=r_place, runup_flags=r_flags, runup_chain_offsets=ch_off,
              runup_chain_edge=ch_edge, entry_k=k, entry_dist=dist.astype(np.float32),
              entry_place=place, edge_next=nxt, frame_calm=calm)
     graph.meta["entries"] = dict(blend_frames=B, runup_frames=kmax,

@@ -103,7 +103,7 @@ class Engine:
         self._rx = dict(
             fo=np.ascontiguousarray(a["frame_offsets"], np.int64),
             edge_end=self._edge_end, edge_next=np.ascontiguousarray(a["edge_next"], np.int64),
-            edge_flags=a["edge_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
+            runup_flags=a["runup_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
             entry_k=a["entry_k"], entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
             entry_dodge_edge=a["entry_dodge_edge"].astype(np.int64),
             runup_off=a["runup_offsets"].astype(np.int64),

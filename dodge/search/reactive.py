@@ -64,7 +64,7 @@ def _apply(p, x, z):
 
 @nb.njit(cache=True)
 def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
-                       fo, edge_end, edge_next, edge_flags, frame_root, entry_k, entry_place,
+                       fo, edge_end, edge_next, runup_flags, frame_root, entry_k, entry_place,
                        entry_dodge_edge, runup_off, runup_edge, runup_frame, runup_k, runup_place,
                        chain_off, chain_edge, dodge_t, fps, horizon, p_min, p_max, tol,
                        align_end, per_dodge, blend_s, reach, clearance, y_top, shifts):
@@ -146,7 +146,7 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                 off = (dodge_t[de, 1] if align_end else dodge_t[de, 0]) - s_loc / fps
                 t_run = runup_k[r] / fps
                 t_nat = tau + t_run + off
-                fl = edge_flags[runup_edge[r]]
+                fl = runup_flags[r]
                 for si in range(NSH):
                     tg = target + shifts[si]
                     if abs(t_nat - tg) <= tol:

@@ -31,7 +31,7 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
     (cq, dedge, p, tau, blend_ok, seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dwin,
      dplace, end_t, path_off, path_edges, entry_seg) = enumerate_reactive(
         q_edge, q_f0, q_place, q_target, att, att_off, rx["fo"], rx["edge_end"], rx["edge_next"],
-        rx["edge_flags"], rx["frame_root"], rx["entry_k"], rx["entry_place"],
+        rx["runup_flags"], rx["frame_root"], rx["entry_k"], rx["entry_place"],
         rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
         rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
         engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps, cfg.align == "arrival",
