@@ -143,7 +143,7 @@ def run_demo(args) -> int:
 def score_queries(eng, states, balls) -> dict:
     """Run the queries; count safe paths, dodges, exact-check hits, times and stage counts."""
     from .check import capsule_clearance
-    found = dodges = hits = 0
+    found = dodges = evasions = hits = 0
     ms, stage, last = {}, {}, None
     for st, ball in zip(states, balls):
         r = eng.dodge(st, ball)
@@ -155,13 +155,18 @@ def score_queries(eng, states, balls) -> dict:
         found += 1
         clip = eng.synthesize(st, r)
         d, _ = capsule_clearance(clip, ball)
-        hits += d < 0
+        if d < 0:
+            hits += 1
+            continue
         if r.kind == "dodge":
             dodges += 1
             last = (st, ball, r, clip)
+        else:
+            evasions += 1
     ex = [eng.dodge(st, ball, exhaustive=True) for st, ball in zip(states, balls)]
     arrival = np.array([eng.prepare(st, b)["t_align"] for st, b in zip(states, balls)])
-    return dict(found=found, dodges=dodges, hits=int(hits), ms=ms, stage=stage, last=last,
+    return dict(found=found, dodges=dodges, evasions=evasions, avoided=dodges + evasions,
+                hits=int(hits), ms=ms, stage=stage, last=last,
                 ex_found=sum(r.found for r in ex), ex_dodges=sum(r.kind == "dodge" for r in ex),
                 arrival=arrival)
 
@@ -171,8 +176,10 @@ def print_report(label, kw, rep, n) -> None:
     print(f"\n{n} {label} ({kw['distance'][0]:g}-{kw['distance'][1]:g} m away, "
           f"{kw['speed'][0]:g}-{kw['speed'][1]:g} m/s, radius {kw['radius']:g} m; arrival "
           f"{np.percentile(arr, 10):.2f}-{np.percentile(arr, 90):.2f} s, 10th-90th percentile)")
-    print(f"  safe {rep['found']} ({100 * rep['found'] / n:.1f}%): dodges {rep['dodges']}, "
-          f"evasions {rep['found'] - rep['dodges']}")
+    print(f"  avoided {rep['avoided']} ({100 * rep['avoided'] / n:.1f}%): dodged "
+          f"{rep['dodges']} ({100 * rep['dodges'] / n:.1f}%), evaded {rep['evasions']} "
+          f"({100 * rep['evasions'] / n:.1f}%)  [dodged: the ball passes where the body "
+          "moved away from; evaded: it misses otherwise]")
     print(f"  hits among returned paths (exact capsule check): {rep['hits']}")
     print(f"  exhaustive search over every path within the horizon: safe {rep['ex_found']}, "
           f"dodges {rep['ex_dodges']} (the default search finds "
