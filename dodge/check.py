@@ -34,7 +34,8 @@ def capsule_clearance(clip, attack, model: BodyModel | None = None, t_offset: fl
     model = model or BodyModel()
     att = np.asarray(getattr(attack, "spheres", attack), np.float64)
     sk = clip.skeleton
-    pos, _, sites = forward_kinematics(sk, clip.root_pos, clip.rotations, end_sites=True)
+    pos, _, sites = forward_kinematics(sk, clip.root_pos, clip.rotations, clip.translations,
+                                       end_sites=True)
     f = np.clip((att[:, 4] - t_offset) * clip.fps, 0, clip.n_frames - 1)
     i0 = np.floor(f).astype(int)
     i1 = np.minimum(i0 + 1, clip.n_frames - 1)

@@ -100,4 +100,6 @@ class Player:
         root_w = T2.apply_points(tr, root)
         rot = np.array(rot)
         rot[0] = Q.multiply(T2.yaw_quat(tr[2]), rot[0])
-        return forward_kinematics(g.skeleton, root_w[None], rot[None])[0][0]
+        trans = g.frame_translations(o[e] + i0, o[e] + i1, w)
+        return forward_kinematics(g.skeleton, root_w[None], rot[None],
+                                  None if trans is None else trans[None])[0][0]

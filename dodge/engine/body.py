@@ -102,9 +102,15 @@ class SphereLayout:
         return int(self.a.shape[0])
 
 
-def sphere_layout(skeleton, model: BodyModel | None = None) -> SphereLayout:
-    """Lay spheres along every bone of ``skeleton`` (rest-pose bone lengths)."""
+def sphere_layout(skeleton, model: BodyModel | None = None, translations=None) -> SphereLayout:
+    """Lay spheres along every bone of ``skeleton`` (rest-pose bone lengths).
+
+    With per-joint ``translations (F, J, 3)`` metres (6-channel rigs) the bone
+    lengths are their medians (:func:`dodge.motion.skeleton.rest_skeleton`).
+    """
+    from ..motion.skeleton import rest_skeleton
     model = model or BodyModel()
+    skeleton = rest_skeleton(skeleton, translations)
     J = skeleton.n_joints
     rest = skeleton.rest_positions().astype(np.float64)
     A, C, T, R, P, JO = [], [], [], [], [], []
@@ -168,16 +174,19 @@ def extended_points(skeleton, positions, site_positions, model: BodyModel | None
 
 
 def body_spheres(skeleton, root_pos, rotations, layout: SphereLayout | None = None,
-                 model: BodyModel | None = None) -> np.ndarray:
+                 model: BodyModel | None = None, translations=None) -> np.ndarray:
     """Body spheres ``(F, B, 4)`` float32 (x, y, z, r metres) for frames given by FK inputs.
 
     ``root_pos (F, 3)`` and ``rotations (F, J, 4)`` in any frame (world or an
     edge's local frame); the spheres come out in the same frame.
+    ``translations (F, J, 3)`` metres, parent frames, or None: per-joint
+    translations replacing the offsets (:class:`dodge.motion.Clip`).
     """
     from ..motion.skeleton import forward_kinematics
     model = model or BodyModel()
-    layout = layout or sphere_layout(skeleton, model)
-    pos, _, sites = forward_kinematics(skeleton, root_pos, rotations, end_sites=True)
+    layout = layout or sphere_layout(skeleton, model, translations)
+    pos, _, sites = forward_kinematics(skeleton, root_pos, rotations, translations,
+                                       end_sites=True)
     pts = extended_points(skeleton, pos, sites, model)
     t = layout.t.astype(np.float64)[None, :, None]
     centre = (1 - t) * pts[:, layout.a] + t * pts[:, layout.c]

@@ -38,8 +38,9 @@ def attach_regions(graph, body_model: BodyModel | None = None,
     model = body_model or BodyModel()
     mcfg = mask_config or MaskConfig()
     a = graph.arrays
-    layout = sphere_layout(graph.skeleton, model)
-    spheres = body_spheres(graph.skeleton, a["frame_root"], a["frame_rot"], layout, model)
+    layout = sphere_layout(graph.skeleton, model, a.get("frame_trans"))
+    spheres = body_spheres(graph.skeleton, a["frame_root"], a["frame_rot"], layout, model,
+                           translations=a.get("frame_trans"))
     a["sphere_frames"] = spheres
     a["sphere_joint"] = layout.joint
     dodges = np.nonzero(a["edge_dodge"] >= 0)[0]

@@ -189,7 +189,11 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
 
     # 3. edges: frames in local frames, end transforms
     E_src, E_dst, E_kind, E_clip, E_f0, E_clip_to, E_f_to, E_cost = ([] for _ in range(8))
-    roots, rots, ends = [], [], []
+    roots, rots, ends, trans = [], [], [], []
+    # per-joint translations (position channels on non-root joints, as in
+    # 6-channel Mixamo / Bandai Namco rigs) travel with the frames
+    has_tr = any(c.translations is not None for c in clips)
+    local_t = [_local_translations(c) for c in clips] if has_tr else None
     ground = [EG.ground_frames(c.root_pos, c.rotations[:, 0]) for c in clips]
     for c, clip in enumerate(clips):
         nf = node_frames[c]
@@ -198,6 +202,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
             rp, rot = EG.to_local(clip.root_pos[a:b], clip.rotations[a:b], origin)
             roots.append(rp)
             rots.append(rot)
+            if has_tr:
+                trans.append(local_t[c][a:b])
             ends.append(T2.compose(T2.invert(origin), ground[c][b]))
             E_src.append(node_id(c, a)); E_dst.append(node_id(c, b)); E_kind.append(0)
             E_clip.append(c); E_f0.append(a); E_clip_to.append(c); E_f_to.append(b)
@@ -213,6 +219,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         lrp, lrot = EG.to_local(rp, rot, origin)
         roots.append(lrp)
         rots.append(lrot)
+        if has_tr:
+            trans.append(EG.blend_translations(local_t[ca][i:i + K], local_t[cb][j:j + K]))
         ends.append(T2.compose(T2.invert(origin), land))
         E_src.append(node_id(ca, i)); E_dst.append(node_id(cb, j + K)); E_kind.append(1)
         E_clip.append(ca); E_f0.append(i); E_clip_to.append(cb); E_f_to.append(j)
@@ -232,6 +240,10 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         frame_rot=np.concatenate(rots).astype(np.float32),
         edge_end=np.asarray(ends, np.float32).reshape(E, 3),
     )
+    if has_tr:
+        ft = np.concatenate(trans).astype(np.float32)
+        ft[:, 0] = arrays["frame_root"]
+        arrays["frame_trans"] = ft
 
     # 4. action flags: each action lies whole in one clip edge
     edge_dodge = np.full(E, -1, np.int32)
@@ -266,7 +278,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
 
     # 5. speed flags (end effectors in the edge frame)
     from ..motion.skeleton import forward_kinematics
-    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"])[0]
+    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"],
+                                   arrays.get("frame_trans"))[0]
     eff = [skel.index(n) for n in cfg.end_effectors if skel.has(n)]
     if not eff:
         eff = [j for j in range(skel.n_joints) if not skel.children(j)]
@@ -311,6 +324,16 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         prog.stage("body spheres + masks")
     graph.meta["stage_seconds"] = prog.times
     return graph
+
+
+def _local_translations(clip):
+    """``(F, J, 3)`` float64 metres: the clip's per-joint translations, its
+    offsets where it has none (rows 1..J-1 are parent-frame, so the edges'
+    local frames leave them unchanged; row 0 is rewritten to ``frame_root``)."""
+    if clip.translations is not None:
+        return clip.translations.astype(np.float64)
+    off = clip.skeleton.offsets.astype(np.float64)
+    return np.broadcast_to(off, (clip.n_frames,) + off.shape)
 
 
 def _cap_transitions(ca, i, cb, j, dist, max_out, max_in, radius):

@@ -81,6 +81,14 @@ def blend_transition(rp_a, rot_a, rp_b, rot_b):
     return rp, rot
 
 
+def blend_translations(tr_a, tr_b):
+    """Blend ``K`` frames of per-joint translations ``(K, J, 3)`` metres (parent
+    frames) of A and B linearly with :func:`kovar_blend_weights`, as the root
+    position in :func:`blend_transition`.  Returns float64 ``(K, J, 3)``."""
+    wa = kovar_blend_weights(tr_a.shape[0])[:, None, None]
+    return wa * np.asarray(tr_a, np.float64) + (1 - wa) * np.asarray(tr_b, np.float64)
+
+
 def place_batch(root_pos, rotations, transforms):
     """Place frames with one transform per frame (``transforms (F, 3)``)."""
     transforms = np.asarray(transforms, np.float64)

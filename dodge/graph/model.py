@@ -25,6 +25,10 @@ Arrays (E edges, N nodes, TF edge frames in all, J joints)
     projection at the edge's first frame, facing +Z).
 ``frame_rot`` (TF, J, 4) float32
     Local joint rotations (w, x, y, z); row 0 (root) is edge-local.
+``frame_trans`` (TF, J, 3) float32, metres, parent frames — optional
+    Per-joint local translations, only when a clip has position channels on
+    non-root joints (:attr:`dodge.motion.Clip.translations`); they replace the
+    skeleton offsets in forward kinematics.  Row 0 equals ``frame_root``.
 ``edge_end`` (E, 3) float32
     End transform ``(dx, dz, dyaw)`` (metres, radians) of the destination
     node in the edge's local frame.
@@ -120,11 +124,25 @@ class MotionGraph:
         o = self.arrays["frame_offsets"]
         return self.arrays["frame_root"][o[e]:o[e + 1]], self.arrays["frame_rot"][o[e]:o[e + 1]]
 
+    def frame_translations(self, g0, g1=None, w=None):
+        """Per-joint translations ``(..., J, 3)`` float64 metres of global frames ``g0``
+        (linearly interpolated towards ``g1`` by weights ``w`` when given), or
+        ``None`` when the graph has no ``frame_trans`` (offsets only)."""
+        ft = self.arrays.get("frame_trans")
+        if ft is None:
+            return None
+        t0 = ft[g0].astype(np.float64)
+        if g1 is None:
+            return t0
+        w = np.asarray(w, np.float64)[..., None, None]
+        return (1 - w) * t0 + w * ft[g1]
+
     def local_positions(self) -> np.ndarray:
         """``(TF, J, 3)`` float32 joint positions of every edge frame in its edge's frame."""
         if self._pos_cache is None:
             self._pos_cache = forward_kinematics(self.skeleton, self.arrays["frame_root"],
-                                                 self.arrays["frame_rot"])[0]
+                                                 self.arrays["frame_rot"],
+                                                 self.arrays.get("frame_trans"))[0]
         return self._pos_cache
 
     def path_transforms(self, edge_ids, start_transform=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -170,7 +188,11 @@ class MotionGraph:
         root = self.arrays["frame_root"][idx]
         rot = self.arrays["frame_rot"][idx]
         rp, rr = EG.place_batch(root, rot, per_frame)
-        return Clip(name, self.fps, self.skeleton, rp.astype(np.float32), rr.astype(np.float32))
+        trans = self.frame_translations(idx)
+        if trans is not None:
+            trans[:, 0] = rp
+        return Clip(name, self.fps, self.skeleton, rp.astype(np.float32), rr.astype(np.float32),
+                    trans)
 
     def random_edges(self, seconds: float, seed=0, start_node: int | None = None,
                      avoid_actions: bool = False) -> np.ndarray:

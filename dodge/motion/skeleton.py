@@ -31,7 +31,7 @@ import numpy as np
 
 from . import quat as Q
 
-__all__ = ["Skeleton", "Clip", "forward_kinematics"]
+__all__ = ["Skeleton", "Clip", "forward_kinematics", "rest_skeleton"]
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -175,6 +175,22 @@ def forward_kinematics(skeleton: Skeleton, root_pos: np.ndarray, rotations: np.n
         site[:, np.isnan(es[:, 0])] = np.nan
         out.append(site.astype(np.float32))
     return tuple(out)
+
+
+def rest_skeleton(skeleton: Skeleton, translations: np.ndarray | None) -> Skeleton:
+    """The skeleton whose offsets are the bones the motion really has.
+
+    Where a clip carries per-joint translations ``(F, J, 3)`` metres (position
+    channels on non-root joints), the OFFSET lines of the file may be
+    anything; bone lengths for body spheres are then the per-joint median of
+    the translations over frames (the root's row keeps its offset).  Returns
+    ``skeleton`` itself when ``translations`` is None.
+    """
+    if translations is None:
+        return skeleton
+    med = np.median(np.asarray(translations, np.float64), axis=0)
+    med[0] = skeleton.offsets[0]
+    return skeleton.with_offsets(med)
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,8 +14,9 @@ from ..motion import quat as Q
 from ..motion.skeleton import Clip
 
 
-def sample_segments(graph, seg, times):
-    """Root ``(T, 3)`` and rotations ``(T, J, 4)`` in the node frame at query ``times``."""
+def sample_segments(graph, seg, times, with_translations=False):
+    """Root ``(T, 3)`` and rotations ``(T, J, 4)`` in the node frame at query ``times``
+    (and the per-joint translations ``(T, J, 3)`` or None, with ``with_translations``)."""
     a = graph.arrays
     o = a["frame_offsets"]
     t0 = seg["t0"]
@@ -36,6 +37,8 @@ def sample_segments(graph, seg, times):
     root_n = T2.apply_points(tr, root)
     rot = np.array(rot)
     rot[:, 0] = Q.multiply(T2.yaw_quat(yaw), rot[:, 0])
+    if with_translations:
+        return root_n, rot, graph.frame_translations(g0, g1, w)
     return root_n, rot
 
 
@@ -48,9 +51,11 @@ def synthesize(engine, state, result, fps=None, name="dodge") -> Clip:
     seg = result.segments
     T = int(np.floor(seg["end_t"] * fps + 1e-9)) + 1
     times = np.arange(T) / fps
-    root, rot = sample_segments(g, seg, times)
+    root, rot, trans = sample_segments(g, seg, times, with_translations=True)
     w = np.asarray(seg["w_node"], np.float64)
     root_w = T2.apply_points(w, root)
     rot[:, 0] = Q.multiply(T2.yaw_quat(w[2]), rot[:, 0])
+    if trans is not None:
+        trans[:, 0] = root_w
     return Clip(name, fps, g.skeleton, root_w.astype(np.float32),
-                Q.normalize(rot).astype(np.float32))
+                Q.normalize(rot).astype(np.float32), trans)
