@@ -120,9 +120,10 @@ def _check_arrays(path, arrays: dict, writer: str) -> None:
         raise GraphFileError(f"{path}: frame_offsets ends at {F} but frame_root/frame_rot hold "
                              f"{len(arrays['frame_root'])}/{len(arrays['frame_rot'])} frames")
     ft = arrays.get("frame_trans")
-    if ft is not None and (ft.dtype != np.float32 or ft.shape != arrays["frame_rot"].shape[:2] + (3,)):
+    want = arrays["frame_rot"].shape[:2] + (3,)
+    if ft is not None and (ft.dtype != np.float32 or ft.shape != want):
         raise GraphFileError(f"{path}: array 'frame_trans' is {ft.dtype} {ft.shape}, expected "
-                             f"float32 {arrays['frame_rot'].shape[:2] + (3,)} (inconsistent file)")
+                             f"float32 {want} (inconsistent file)")
 
 
 def load_graph(path) -> MotionGraph:
