@@ -167,6 +167,9 @@ def _parse_end_site(tk: _Tokens, j: RawJoint, ln: int) -> None:
     t, ln2 = tk.next("'Site' after 'End'")
     if t.lower() != "site":
         raise tk.err(f"expected 'End Site', found 'End {t}'", ln2)
+    # some writers name the End Site ("End Site LeftToe_end"); Blender's importer
+    # and pybvh ignore the name, and so does dodge (End Sites have no names here)
+    tk.rest_of_line(ln2)
     if j.end_site is not None:
         raise tk.err(f"joint {j.name!r} has more than one End Site", ln)
     _expect_open(tk, "End Site")

@@ -11,7 +11,14 @@ Conventions are those of :mod:`dodge.motion.skeleton`: metres after
 ``scale``, quaternions ``(w, x, y, z)``, position channels *replace* a
 joint's OFFSET.  Malformed input raises only :class:`dodge.errors.BVHError`
 (``"file:line: reason"``); the writer is atomic (temporary file in the same
-folder, then :func:`os.replace`).
+folder, then :func:`os.replace`) and never creates a missing folder.
+
+Tolerated as Blender's importer and pybvh tolerate them: ``End Site`` followed
+by a name (the name is ignored), and joint names with spaces (3ds Max Biped
+``Bip01 R Thigh``): a name is the words after ``JOINT`` joined by one space,
+and the writer writes it verbatim, so such names round-trip (chosen over
+quoting or mapping to ``_`` because that is what 3ds Max writes and Blender
+and pybvh read back unchanged).
 """
 from __future__ import annotations
 
@@ -293,6 +300,16 @@ def _channel_matrix(clip: Clip, scale: float) -> np.ndarray:
     return np.stack(cols, axis=1) if cols else np.zeros((F, 0))
 
 
+def _writable_name(name: str) -> bool:
+    """True when ``name`` reads back unchanged: words split by single spaces.
+
+    3ds Max Biped names such as ``Bip01 R Thigh`` are written as they are
+    (``JOINT Bip01 R Thigh``), as 3ds Max writes them and Blender's importer
+    and pybvh read them; the reader joins the words of the line with one space.
+    """
+    return bool(name) and " ".join(name.split()) == name and not any(c in "{}" for c in name)
+
+
 def write_bvh(clip: Clip, path, scale: float = 1.0, precision: int = 6) -> None:
     """Write ``clip`` as a BVH file, atomically.
 
@@ -313,7 +330,11 @@ def write_bvh(clip: Clip, path, scale: float = 1.0, precision: int = 6) -> None:
     ValueError
         A joint's rotation or translation cannot be expressed by its
         channels (e.g. a joint with only a ``Z`` rotation channel that
-        rotates about X), or a joint name contains whitespace or braces.
+        rotates about X), or a joint name would not read back (braces, tabs,
+        line breaks, leading, trailing or repeated spaces; single spaces as in
+        ``Bip01 R Thigh`` are written verbatim and round-trip).
+    FileNotFoundError
+        The folder of ``path`` does not exist (it is not created).
 
     A BVH file lists joints depth-first; a skeleton in another topological
     order is written depth-first (children in index order), so it reads back
@@ -328,15 +349,20 @@ def write_bvh(clip: Clip, path, scale: float = 1.0, precision: int = 6) -> None:
         raise ValueError(f"precision must be 0..17 decimals, got {precision}")
     sk = clip.skeleton
     for n in sk.names:
-        if not n or any(c.isspace() or c in "{}" for c in n):
-            raise ValueError(f"joint name {n!r} cannot be written to BVH "
-                             "(empty, whitespace or braces)")
+        if not _writable_name(n):
+            raise ValueError(f"joint name {n!r} cannot be written to BVH: names are written "
+                             "verbatim and read back as their words joined by single spaces, "
+                             "so a name must be non-empty words (no braces) separated by "
+                             "single spaces, without tabs or line breaks")
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"write_bvh: the folder {str(path.parent)!r} does not exist "
+                                f"(create it first; {str(path)!r} was not written)")
     vals = _channel_matrix(clip, scale)
     vals = np.where(vals == 0, 0.0, vals)  # no "-0.000000" for exact zeros
     header = _header(sk, scale, precision)
     row = " ".join([f"%.{precision}f"] * vals.shape[1])
     motion = f"MOTION\nFrames: {clip.n_frames}\nFrame Time: {1.0 / clip.fps:.10g}\n"
-    path = Path(path)
     with atomic_open(path, newline="\n") as fh:
         fh.write(header)
         fh.write(motion)
