@@ -31,7 +31,7 @@ import numpy as np
 from ._atomic import atomic_open
 from .errors import AnnotationError
 
-__all__ = ["FORMAT", "KINDS", "Action", "Annotations", "load_annotations",
+__all__ = ["FORMAT", "KINDS", "NO_DODGES", "Action", "Annotations", "load_annotations",
            "mirror_clip_name", "mirror_note"]
 
 FORMAT = "dodge-annotations/1"
@@ -42,6 +42,12 @@ _ENTRY_KEYS = {"start", "end", "kind", "joints", "grade", "note", "side"}
 _REQUIRED = ("start", "end", "kind", "joints")
 _SIDES = ("left", "right")
 _MIRROR_SUFFIX = "-mirror"
+#: What a user with unannotated clips is told (build, demo): the graph can only
+#: dodge with annotated dodge ranges.
+NO_DODGES = ("no dodge is annotated in these clips, so the graph cannot dodge: annotate the "
+             "dodge ranges in a dodge-annotations/1 file (docs/annotations.md) and pass it "
+             "with -a FILE; `dodge annotate FILES --scale S -o annotations.json` proposes "
+             "ranges from the motion for you to check")
 #: Frame rounding slack (in frames) so that 0.1 s * 30 fps counts as frame 3.
 _FRAME_EPS = 1e-6
 

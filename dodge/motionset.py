@@ -15,8 +15,10 @@ Choices (also in ``docs/annotations.md``):
   ``retarget_to`` is given.  Clips with the same topology but other bone
   lengths (CMU box-1 and box-3) are allowed: then ``skeleton`` is None.
 * ``mirror=True`` appends ``<name>-mirror`` for every clip and the mirrored
-  annotations; with ``retarget_to`` the mirrored copies are retargeted too,
-  so that the whole set keeps one skeleton.
+  annotations.  A mirrored copy is retargeted onto its source clip's
+  skeleton (an asymmetric skeleton mirrors into another one, which the graph
+  builder would refuse); with ``retarget_to`` every clip, mirrored copies
+  included, goes onto that skeleton instead.
 """
 from __future__ import annotations
 
@@ -316,7 +318,9 @@ def load_motion_set(paths, annotations=None, scale: float = 1.0, fps: float | No
         clip's are resampled to that rate with a warning.
     mirror : bool
         Append the mirrored copy ``<name>-mirror`` of every clip and the
-        mirrored annotations (a dodge to the left gives one to the right).
+        mirrored annotations (a dodge to the left gives one to the right);
+        each copy is on its source clip's skeleton (retargeted, see the module
+        docstring), so ``mirror=True`` alone keeps one skeleton per performer.
     retarget_to : Skeleton, Clip, str or None
         Put every clip (mirrored copies included) on this skeleton: a
         Skeleton, a Clip's skeleton, the name of a loaded clip, or
@@ -371,6 +375,10 @@ def load_motion_set(paths, annotations=None, scale: float = 1.0, fps: float | No
         mirrored = []
         for c in clips:
             m = ops.mirror(c)
+            if ref is None and not _same_skeleton(m.skeleton, c.skeleton):
+                # a mirrored skeleton has the other side's bone lengths; it joins
+                # its source's skeleton so that the set keeps one per performer
+                m = ops.retarget(m, c.skeleton)
             mirrored.append(m if m.name == mirror_clip_name(c.name)
                             else m.replace(name=mirror_clip_name(c.name)))
         clash = sorted({m.name for m in mirrored} & {c.name for c in clips})
@@ -379,7 +387,8 @@ def load_motion_set(paths, annotations=None, scale: float = 1.0, fps: float | No
                              "clips; do not pass mirror=True for files that are mirrors")
         ann = Annotations.merge([ann, ann.mirrored(lambda j: pair.get(j, j))])
         clips = clips + mirrored
-        notes.append(f"mirrored {len(mirrored)} clips (names '<clip>-mirror')")
+        notes.append(f"mirrored {len(mirrored)} clips (names '<clip>-mirror')"
+                     + ("" if ref is not None else ", each on its source clip's skeleton"))
 
     if ref is not None:
         moved = [c.name for c in clips if not _same_skeleton(c.skeleton, ref)]

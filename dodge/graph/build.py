@@ -10,10 +10,13 @@ body spheres and dodge masks (the region engine, when available).
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
 from .. import transform2d as T2
+from ..annotations import NO_DODGES
+from ..motion.units import check_units
 from . import edges as EG
 from .config import GraphConfig
 from .model import MotionGraph
@@ -147,6 +150,10 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
 
     # 1. positions and the distance matrix → transitions
     positions = [c.positions() for c in clips]
+    for c in clips:
+        check_units(c)
+    if not any(a["kind"] == "dodge" for a in actions):
+        warnings.warn(NO_DODGES, UserWarning, stacklevel=2)
     prog.stage("forward kinematics")
     forb = _forbidden(actions, n_frames, int(round(cfg.action_margin_s * fps)))
     wj = None

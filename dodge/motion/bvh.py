@@ -31,6 +31,7 @@ from ..errors import BVHError
 from . import quat as Q
 from ._bvh_parse import decode, parse
 from .skeleton import Clip, Skeleton
+from .units import check_units
 
 __all__ = ["MAX_LENGTH", "load_bvh", "parse_bvh_text", "write_bvh"]
 
@@ -153,7 +154,8 @@ def parse_bvh_text(text: str, scale: float = 1.0, name: str = "clip", path=None)
                 translations)
 
 
-def load_bvh(path, scale: float = 1.0, name: str | None = None) -> Clip:
+def load_bvh(path, scale: float = 1.0, name: str | None = None,
+             check_size: bool = True) -> Clip:
     """Read a BVH file into a :class:`~dodge.motion.skeleton.Clip`.
 
     Parameters
@@ -164,6 +166,9 @@ def load_bvh(path, scale: float = 1.0, name: str | None = None) -> Clip:
         file units to metres (0.01 for centimetres, 0.05644 for CMU units).
     name : str, optional
         Clip name; defaults to the file stem.
+    check_size : bool
+        Warn (:class:`dodge.motion.units.UnitWarning`, naming ``--scale``)
+        when the standing height is outside 0.5-2.5 m after ``scale``.
 
     Returns
     -------
@@ -189,7 +194,10 @@ def load_bvh(path, scale: float = 1.0, name: str | None = None) -> Clip:
     with open(path, "rb") as fh:
         raw = fh.read()
     text = decode(raw, str(path))
-    return parse_bvh_text(text, scale, path.stem if name is None else name, str(path))
+    clip = parse_bvh_text(text, scale, path.stem if name is None else name, str(path))
+    if check_size:
+        check_units(clip, scale, str(path))
+    return clip
 
 
 # --------------------------------------------------------------------- writing
