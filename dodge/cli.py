@@ -1,20 +1,31 @@
 """The ``dodge`` command line (argparse; heavy imports inside subcommands).
 
-Subcommands: ``info`` (clips and annotations), ``build`` (motion graph),
-``demo`` (the quick start's main job: graph + random balls + dodges),
+Subcommands: ``info`` (clips and annotations), ``build`` (motion graph with
+its grids), ``annotate`` (proposed dodge and attack ranges for unannotated
+clips), ``demo`` (the quick start's main job: graph + random balls + dodges),
 ``score`` (resumable batch scoring of attack files, random balls or sweeps,
 optionally on a Dask cluster), ``coverage`` (azimuth x height heatmap PNG +
 JSON), ``doctor`` (OpenCL devices, numba, caches, back-end self-test),
 ``bench`` (benchmarks that print ratios measured in one run).
 ``main(argv) -> int`` is the entry point; it returns the exit status
-(0 ok, 1 failure, 2 bad input or usage).
+(0 ok, 1 failure, 2 bad input, usage or a missing optional extra, 130
+interrupted).  ``dodge --version``; ``--quiet`` and ``--json`` on the
+commands scripts use (:func:`dodge.cliargs.add_output_args`): a command
+stores its JSON object in ``args.result`` and :func:`main` prints it.
+Warnings print as one line, ``dodge CMD: warning: ...``.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import os
 import sys
 import time
+import warnings
 from pathlib import Path
+
+from .cliargs import ExtraMissing, add_output_args
 
 
 def _load_set(args):
@@ -40,33 +51,49 @@ def _add_set_args(p, files_name="files"):
     p.add_argument("--retarget-to", default=None,
                    help="retarget every clip onto this clip's skeleton ('first' or a clip name)")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic set")
+    add_output_args(p)
 
 
 def cmd_info(args) -> int:
     import numpy as np
+
+    from .motion.units import HEIGHT_RANGE, check_units
     ms = _load_set(args)
+    clips = []
     for c in ms.clips:
-        pos = c.positions()
-        head = pos[:, :, 1].max(axis=1)
-        print(f"{c.name}: {c.n_frames} frames @ {c.fps:g} fps, {c.duration:.2f} s, "
-              f"{c.skeleton.n_joints} joints, standing height ~{np.median(head):.2f} m "
-              f"(max joint height, median over frames)")
+        h = check_units(c, args.scale)
         acts = [a for a in ms.actions() if a.clip == c.name]
+        print(f"{c.name}: {c.n_frames} frames @ {c.fps:g} fps, {c.duration:.2f} s, "
+              f"{c.skeleton.n_joints} joints, standing height ~{h:.2f} m "
+              f"(highest joint above the lowest, median over frames)")
         for a in acts:
             print(f"    {a.kind:<6s} {a.subtype:<10s} {a.start:7.2f}-{a.end:6.2f} s  "
                   f"joints {','.join(a.joints)}")
+        clips.append(dict(name=c.name, frames=c.n_frames, fps=c.fps, seconds=c.duration,
+                          joints=c.skeleton.n_joints, standing_height_m=round(h, 4),
+                          height_ok=bool(HEIGHT_RANGE[0] <= h <= HEIGHT_RANGE[1]),
+                          position_channels=c.translations is not None,
+                          dodges=sum(a.kind == "dodge" for a in acts),
+                          attacks=sum(a.kind == "attack" for a in acts)))
     if ms.clips:
         print(f"joints: {', '.join(ms.clips[0].skeleton.names)}")
     n_d = len(list(ms.actions("dodge")))
     n_a = len(list(ms.actions("attack")))
     print(f"total: {len(ms.clips)} clips, {ms.total_frames} frames, {ms.duration:.1f} s, "
           f"{n_d} dodges, {n_a} attacks")
+    if n_d == 0:
+        from .annotations import NO_DODGES
+        print(f"note: {NO_DODGES}")
+    args.result = dict(clips=clips, joints=list(ms.clips[0].skeleton.names) if ms.clips else [],
+                       frames=int(ms.total_frames), seconds=float(np.round(ms.duration, 6)),
+                       dodges=n_d, attacks=n_a)
     return 0
 
 
 def cmd_build(args) -> int:
     from .graph.build import build_graph
     from .graph.config import GraphConfig
+    from .search.grid import build_grids
     ms = _load_set(args)
     kw = {}
     if args.threshold is not None:
@@ -77,6 +104,10 @@ def cmd_build(args) -> int:
     t0 = time.perf_counter()
     print(f"building a motion graph from {len(ms.clips)} clips ({ms.total_frames} frames)")
     g = build_graph(ms, cfg, progress=True)
+    t1 = time.perf_counter()
+    grid = build_grids(g, horizon=args.horizon)
+    print(f"  {'grids':<22s} {time.perf_counter() - t1:8.2f} s  ({grid['paths']} dodge paths, "
+          f"{grid['bytes_per_node'] / 1024:.1f} KiB per node)")
     s = g.summary()
     print(f"frames {s['frames']}  transitions {s['transitions']} (found {s['transitions_found']})"
           f"  nodes {s['nodes']}  edges {s['edges']}")
@@ -91,7 +122,48 @@ def cmd_build(args) -> int:
     if args.out:
         g.save(args.out)
         print(f"wrote {args.out}")
-    print(f"total {time.perf_counter() - t0:.2f} s")
+    dt = time.perf_counter() - t0
+    print(f"total {dt:.2f} s")
+    args.result = dict(s, out=args.out, seconds=dt, grid_paths=int(grid["paths"]),
+                       grid_cells=int(len(g.arrays["grid_cells"])))
+    return 0
+
+
+def cmd_annotate(args) -> int:
+    from .annotate import agreement, propose
+    from .annotations import load_annotations
+    from .motionset import load_motion_set
+    if not args.files:
+        raise ValueError("give the BVH files to annotate")
+    ms = load_motion_set([Path(f) for f in args.files], scale=args.scale, fps=args.fps)
+    ann = propose(ms.clips)
+    for c in ms.clips:
+        d, a = len(ann.select("dodge", c.name)), len(ann.select("attack", c.name))
+        print(f"{c.name}: proposed {d} dodges, {a} attacks")
+    result = dict(out=args.out, dodges=ann.n_dodges, attacks=ann.n_attacks)
+    if args.out == "-":
+        json.dump(ann.to_dict(), sys.__stdout__ if args.json else sys.stdout, indent=1)
+        print()
+    else:
+        out = Path(args.out)
+        if out.exists() and not args.force:
+            raise FileExistsError(f"{out} exists; pass --force to overwrite it")
+        if not out.parent.is_dir():
+            raise FileNotFoundError(f"the folder {str(out.parent)!r} does not exist")
+        ann.to_json(out)
+        print(f"wrote {out}: check every range by eye (start = the body begins to move away, "
+              f"end = furthest away), then build with: dodge build FILES --scale {args.scale:g} "
+              f"-a {out}")
+    if args.compare:
+        ref = load_annotations(args.compare, ms.clips)
+        agr = agreement(ann, ref)
+        for k, v in agr.items():
+            print(f"against {args.compare}: {k}s: {100 * v['recall']:.0f}% of {v['reference']} "
+                  f"annotated overlapped by a proposal, {100 * v['precision']:.0f}% of "
+                  f"{v['proposed']} proposals overlap one; median end error "
+                  f"{v['end_error_s'] * 1000:.0f} ms")
+        result["agreement"] = agr
+    args.result = result
     return 0
 
 
@@ -107,19 +179,44 @@ def cmd_bench(args) -> int:
     return int(m(args.rest) or 0)
 
 
+def _version() -> str:
+    """The installed distribution's version (importlib.metadata), else the package's."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("dodge")
+    except PackageNotFoundError:
+        from . import __version__
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dodge", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"dodge {_version()}")
     sub = p.add_subparsers(dest="cmd", required=True)
     pi = sub.add_parser("info", help="print clips, frame rates, joints and annotations")
     _add_set_args(pi)
     pi.set_defaults(func=cmd_info)
-    pb = sub.add_parser("build", help="build a motion graph and save it")
+    pb = sub.add_parser("build", help="build a motion graph with its grids and save it")
     _add_set_args(pb)
     pb.add_argument("--out", "-o", default=None, help="graph file to write (.dodge)")
     pb.add_argument("--threshold", type=float, default=None, help="transition RMS threshold, m")
     pb.add_argument("--prune", choices=("largest", "most_dodges", "none"), default=None)
     pb.add_argument("--backend", default="numba", help="distance back end")
+    pb.add_argument("--horizon", type=float, default=2.0,
+                    help="seconds of the dodge paths the grids list (default %(default)s)")
     pb.set_defaults(func=cmd_build)
+    pa = sub.add_parser("annotate", help="propose dodge and attack ranges of unannotated BVH "
+                        "files (dodge-annotations/1, to check by eye)")
+    pa.add_argument("files", nargs="*", help="BVH files")
+    pa.add_argument("--scale", type=float, default=1.0, help="length unit of the files in metres")
+    pa.add_argument("--fps", type=float, default=None, help="resample every clip to this rate")
+    pa.add_argument("--out", "-o", default="annotations.proposed.json",
+                    help="file to write ('-': stdout; default %(default)s)")
+    pa.add_argument("--force", action="store_true", help="overwrite --out")
+    pa.add_argument("--compare", default=None, metavar="JSON",
+                    help="report the agreement with these (hand-made) annotations")
+    add_output_args(pa)
+    pa.set_defaults(func=cmd_annotate)
     pbe = sub.add_parser("bench", help="benchmarks (ratios between back ends, one run)")
     pbe.add_argument("what", choices=("kernels", "build", "table1", "batch"))
     pbe.add_argument("rest", nargs=argparse.REMAINDER)
@@ -131,19 +228,67 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _warning_line(cmd):
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"dodge {cmd}: warning: {message}", file=sys.stderr)
+    return show
+
+
+def _run(args) -> int:
+    """Run the command with ``--quiet``/``--json`` applied; print ``args.result``."""
+    quiet, as_json = getattr(args, "quiet", False), getattr(args, "json", False)
+    if quiet and hasattr(args, "no_progress"):
+        args.no_progress = True
+    args.result = None
+    if quiet:
+        sink = open(os.devnull, "w")
+    elif as_json:
+        sink = sys.stderr
+    else:
+        sink = None
+    with contextlib.redirect_stdout(sink) if sink is not None else contextlib.nullcontext():
+        try:
+            rc = int(args.func(args) or 0)
+        finally:
+            if quiet:
+                sink.close()
+    if as_json:
+        print(json.dumps(dict(command=args.cmd, status=rc, **(args.result or {})),
+                         default=_json_default, allow_nan=False))
+    return rc
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
 def main(argv=None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
     from .errors import DodgeError
+    old_show = warnings.showwarning
+    warnings.showwarning = _warning_line(args.cmd)
     try:
-        return int(args.func(args) or 0)
-    except (DodgeError, FileNotFoundError, ValueError, KeyError) as e:
+        return _run(args)
+    except ExtraMissing as e:
         print(f"dodge {args.cmd}: error: {e}", file=sys.stderr)
         return 2
+    except (DodgeError, FileNotFoundError, FileExistsError, ValueError, KeyError) as e:
+        print(f"dodge {args.cmd}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dodge {args.cmd}: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:          # `dodge ... | head`: the reader left; no traceback
-        import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:
+        warnings.showwarning = old_show
 
 
 if __name__ == "__main__":
