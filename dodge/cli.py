@@ -269,7 +269,9 @@ def _json_default(o):
 
 def main(argv=None) -> int:
     p = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = p.parse_args(argv)
+    args.argv = argv
     from .errors import DodgeError
     old_show = warnings.showwarning
     warnings.showwarning = _warning_line(args.cmd)

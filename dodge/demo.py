@@ -89,6 +89,9 @@ def run_demo(args) -> int:
     from .search.engine import Engine
     from .viz.html import write_animation
     out = Path(args.out)
+    args.bvh = args.files or getattr(args, "files_old", None)
+    if args.bvh:
+        _require_dodges(args)
     out.mkdir(parents=True, exist_ok=True)
     if args.bvh:
         from .motionset import load_motion_set
@@ -134,7 +137,18 @@ def run_demo(args) -> int:
                         caption=f"path {r.path.tolist()}  p={r.p:.2f}  min distance "
                                 f"{r.min_distance * 100:.1f} cm  V={r.V:.3f}")
         print(f"\nwrote {out / 'last_dodge.bvh'} and {out / 'last_dodge.html'}")
+    args.result = dict(graph=s, hits=int(hits_total), n=int(args.n), out=str(out))
     return 0 if hits_total == 0 else 1
+
+
+def _require_dodges(args) -> None:
+    """ValueError saying how to annotate when the files' annotations hold no dodge."""
+    from .annotations import NO_DODGES, load_annotations
+    stems = {Path(f).stem for f in args.bvh}
+    for a in args.annotations or ():
+        if any(d.clip in stems for d in load_annotations(a).dodges):
+            return
+    raise ValueError(NO_DODGES.replace("these clips", "the given files"))
 
 
 def score_queries(eng, states, balls) -> dict:
@@ -183,12 +197,19 @@ def print_report(label, kw, rep, n) -> None:
 
 
 def add_parser(sub):
+    from .cliargs import DeprecatedAlias, add_output_args
     p = sub.add_parser("demo", help="graph + random balls + dodges (the quick start's main job)")
-    p.add_argument("--bvh", nargs="+", default=None, help="BVH files (default: synthetic boxer)")
-    p.add_argument("--annotations", "-a", default=None, help="annotation JSON for --bvh")
-    p.add_argument("--scale", type=float, default=1.0, help="length unit of --bvh files, metres")
-    p.add_argument("--mirror", action="store_true", help="add mirrored copies of --bvh clips")
-    p.add_argument("-n", type=int, default=200, help="number of balls (default 200)")
+    p.add_argument("files", nargs="*", help="BVH files (default: the synthetic boxer)")
+    p.add_argument("--bvh", nargs="+", dest="files_old", action=DeprecatedAlias,
+                   new="the files as arguments (dodge demo FILES)", default=None)
+    p.add_argument("--annotations", "-a", action="append", default=None,
+                   help="annotation JSON (dodge-annotations/1) for the files; may repeat")
+    p.add_argument("--scale", type=float, default=1.0, help="length unit of the files, metres")
+    p.add_argument("--mirror", action="store_true", help="add mirrored copies of the clips")
+    p.add_argument("--random", type=int, default=200, dest="n", metavar="N",
+                   help="number of random balls (default 200)")
+    p.add_argument("-n", type=int, dest="n", action=DeprecatedAlias, new="--random N")
+    add_output_args(p)
     p.add_argument("--distance", type=float, nargs=2, default=(3.0, 5.0), metavar=("MIN", "MAX"),
                    help="ball origin distance range, m (default 3 5)")
     p.add_argument("--speed", type=float, nargs=2, default=(6.0, 12.0), metavar=("MIN", "MAX"),

@@ -1,4 +1,4 @@
-"""``dodge score``: batched, resumable scoring of thousands of attacks (issue 6).
+"""``dodge score``: batched, resumable scoring of thousands of attacks.
 
 DESIGN.md §1 names batch jobs that score thousands to millions of attacks
 (tuning weights, training data, coverage of a motion set); §6 counts attacks
@@ -16,6 +16,12 @@ array (chosen paths and their timelines as CSR, so :meth:`Engine.result` and
 :meth:`Engine.synthesize` work on a loaded row), the queries' states, which
 attack and state each query used, and the sweep parameters when the attacks
 are a :class:`~dodge.attacks.Sweep`.
+
+Ctrl-C anywhere in ``dodge score`` keeps what is done: the finished chunks
+and the generated queries (``OUT.chunks/queries.npz``, so a resume neither
+regenerates the attacks nor the states), prints one line with the command
+that resumes, and exits 130.  The rate printed at the end counts only the
+queries computed in this run.
 """
 from __future__ import annotations
 
@@ -238,7 +244,7 @@ class _Progress:
 
 def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool = True,
           columns: dict | None = None, restart: bool = False, keep_chunks: bool = False,
-          graph=None) -> BatchResult:
+          graph=None, stats: dict | None = None) -> BatchResult:
     """Score ``n`` (state, attack) queries in chunks, resumably; write ``OUT.npz`` + ``OUT.csv``.
 
     Parameters
@@ -252,6 +258,8 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
     restart : discard finished chunks of an earlier run
     graph : the MotionGraph (for the manifest; default the runner engine's, else
         the runner's graph file)
+    stats : dict or None, filled as the run goes: ``n``, ``resumed`` (queries
+        found finished), ``computed`` (queries computed by this call)
 
     A rerun with the same inputs skips the chunks already written and
     returns a result equal to an uninterrupted run; a chunk folder made with
@@ -285,17 +293,21 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
                     backend=runner.backend_name, exhaustive=bool(runner.exhaustive))
     npz, csv_path, cdir = output_paths(out)
     mtext = json.dumps(manifest, sort_keys=True)
+    stats = {} if stats is None else stats
+    stats.update(n=n, resumed=0, computed=0)
     if npz.is_file() and not restart:
         try:
-            res, extra = load_results(npz)
-            if str(extra.get("manifest")) == mtext:
+            res, old_extra = load_results(npz)
+            if str(old_extra.get("manifest")) == mtext:
                 if not csv_path.is_file():
                     write_csv(csv_path, res, cols)
+                stats["resumed"] = n
                 return res
         except ValueError:
             pass
     if restart and cdir.exists():
-        shutil.rmtree(cdir)
+        for f in list(cdir.glob("chunk-*.npz")) + [cdir / "manifest.json"]:
+            f.unlink(missing_ok=True)
     mfile = cdir / "manifest.json"
     if mfile.is_file():
         old = json.loads(mfile.read_text())
@@ -318,20 +330,22 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
             except ValueError:
                 pass                 # unreadable: computed again
     todo = [i for i in range(len(chunks)) if i not in parts]
-    bar = _Progress(n, sum(chunks[i][1] - chunks[i][0] for i in parts), progress)
+    stats["resumed"] = sum(chunks[i][1] - chunks[i][0] for i in parts)
+    bar = _Progress(n, stats["resumed"], progress)
     try:
         for j, r in runner.run_chunks(states, ab, [chunks[i] for i in todo]):
             i = todo[j]
             save_results(cdir / f"chunk-{i:06d}.npz", r)
             parts[i] = r
+            stats["computed"] += r.n
             bar.update(r.n)
     finally:
         bar.close()
     result = merge([parts[i] for i in range(len(chunks))])
-    extra = {"col_" + k: v for k, v in cols.items()}
-    extra.update(state_edge=sa["edge"], state_time=sa["time"], state_transform=sa["transform"],
-                 manifest=np.array(mtext))
-    save_results(npz, result, **extra)
+    more = {"col_" + k: v for k, v in cols.items()}
+    more.update(state_edge=sa["edge"], state_time=sa["time"], state_transform=sa["transform"],
+                manifest=np.array(mtext))
+    save_results(npz, result, **more)
     write_csv(csv_path, result, cols)
     if not keep_chunks:
         shutil.rmtree(cdir, ignore_errors=True)
@@ -417,49 +431,124 @@ def cross_queries(graph, attacks, args):
     return [st[j] for j in qs], AttackBatch(attacks.spheres[qa], attacks.counts[qa]), cols
 
 
-def run_score(args) -> int:
-    import time
+QUERIES_FORMAT = "dodge-queries/1"
 
+
+def _query_key(args, graph) -> str:
+    """What defines the queries of a ``dodge score`` run (graph, mode, seeds, ranges)."""
+    keys = ("attacks", "random", "sweep", "distance", "speed", "radius", "seed", "states",
+            "states_file", "azimuths", "heights", "speeds", "sweep_distance")
+    d = {k: getattr(args, k, None) for k in keys}
+    for k in ("attacks", "states_file"):
+        if d[k]:
+            d[k] = _sha(np.frombuffer(Path(d[k]).read_bytes(), np.uint8))
+    d["graph"] = graph_fingerprint(graph)
+    return json.dumps(d, sort_keys=True, default=list)
+
+
+def _save_queries(path, key, states, attacks, cols) -> None:
+    sa = states_arrays(states)
+    atomic_write(path, lambda tmp: np.savez(
+        tmp, format=np.array(QUERIES_FORMAT), key=np.array(key), spheres=attacks.spheres,
+        counts=attacks.counts, **{"state_" + k: v for k, v in sa.items()},
+        **{"col_" + k: np.asarray(v) for k, v in cols.items()}))
+
+
+def _load_queries(path, key):
+    """``(states, AttackBatch, columns)`` saved by an earlier run with ``key``, else None."""
+    from .attacks import AttackBatch
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["format"]) != QUERIES_FORMAT or str(z["key"]) != key:
+                return None
+            states = states_from_arrays(z["state_edge"], z["state_time"], z["state_transform"])
+            cols = {k[4:]: z[k] for k in z.files if k.startswith("col_")}
+            return states, AttackBatch(z["spheres"], z["counts"]), cols
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
+
+
+def _make_queries(args, graph):
     from .attacks import AttackBatch, Sweep, is_sweep_file
-    given = [x for x in (args.attacks, args.random, args.sweep or None) if x is not None]
-    if len(given) != 1:
-        raise ValueError("give exactly one of: an attack file, --random N, --sweep")
-    graph = load_graph_arg(args)
     if args.random is not None:
         from .demo import random_queries
         if args.random < 1:
             raise ValueError(f"--random must be >= 1, got {args.random}")
         states, balls = random_queries(graph, args.random, args.seed, distance=tuple(args.distance),
                                        speed=tuple(args.speed), radius=args.radius)
-        attacks, cols = AttackBatch.from_attacks(balls), dict(query=np.arange(args.random))
+        return states, AttackBatch.from_attacks(balls), dict(query=np.arange(args.random))
+    if args.sweep:
+        att = sweep_from_args(args)
     else:
-        if args.sweep:
-            att = sweep_from_args(args)
-        else:
-            att = (Sweep.load(args.attacks) if is_sweep_file(args.attacks)
-                   else AttackBatch.load(args.attacks))
-        states, attacks, cols = cross_queries(graph, att, args)
-    runner = make_runner(args, graph)
-    t0 = time.perf_counter()
+        att = (Sweep.load(args.attacks) if is_sweep_file(args.attacks)
+               else AttackBatch.load(args.attacks))
+    return cross_queries(graph, att, args)
+
+
+def _resume_command(args) -> str:
+    import shlex
+    argv = [a for a in getattr(args, "argv", None) or ["score", "..."] if a != "--restart"]
+    return "dodge " + shlex.join(argv)
+
+
+def run_score(args) -> int:
+    """``dodge score``: see the module docstring (Ctrl-C keeps what is done, exit 130)."""
+    import shutil
+    import time
+    given = [x for x in (args.attacks, args.random, args.sweep or None) if x is not None]
+    if len(given) != 1:
+        raise ValueError("give exactly one of: an attack file, --random N, --sweep")
+    stats, stage = {}, "loading the graph"
+    npz, csv_path, cdir = output_paths(args.out)
     try:
-        res = score(runner, states, attacks, args.out, chunk_size=args.chunk_size,
-                    progress=not args.no_progress, columns=cols, restart=args.restart,
-                    keep_chunks=args.keep_chunks, graph=graph)
-    finally:
-        close = getattr(runner, "close", None)
-        if close is not None:
-            close()
+        graph = load_graph_arg(args)
+        stage = "making the queries"
+        key = _query_key(args, graph)
+        if args.restart and cdir.exists():
+            shutil.rmtree(cdir)
+        qfile = cdir / "queries.npz"
+        q = _load_queries(qfile, key) if qfile.is_file() else None
+        if q is None:
+            q = _make_queries(args, graph)
+            cdir.mkdir(parents=True, exist_ok=True)
+            _save_queries(qfile, key, *q)
+        else:
+            print(f"reusing the queries of the interrupted run ({qfile})")
+        states, attacks, cols = q
+        stage = "scoring"
+        runner = make_runner(args, graph)
+        t0 = time.perf_counter()
+        try:
+            res = score(runner, states, attacks, args.out, chunk_size=args.chunk_size,
+                        progress=not args.no_progress, columns=cols, restart=args.restart,
+                        keep_chunks=args.keep_chunks, graph=graph, stats=stats)
+        finally:
+            close = getattr(runner, "close", None)
+            if close is not None:
+                close()
+    except KeyboardInterrupt:
+        done = stats.get("resumed", 0) + stats.get("computed", 0)
+        what = (f"{done} of {stats['n']} queries are saved in {cdir}" if stats
+                else f"interrupted while {stage}; nothing was scored yet")
+        print(f"dodge score: interrupted: {what}; resume with: {_resume_command(args)}",
+              file=sys.stderr)
+        args.result = dict(interrupted=True, done=done, resume=_resume_command(args))
+        return 130
     dt = time.perf_counter() - t0
     s = res.summary()
-    npz, csv_path, _ = output_paths(args.out)
+    comp = stats.get("computed", 0)
+    rate = (f"{comp / max(dt, 1e-9):,.0f} queries/s" if comp else "nothing left to compute")
     print(f"{s['queries']} queries: safe {s['found']} ({100 * s['share_found']:.1f}%), dodges "
           f"{s['dodges']}, evasions {s['evasions']}; grid {s['grid']}, full {s['full']}; "
-          f"{dt:.1f} s this run ({s['queries'] / max(dt, 1e-9):,.0f} queries/s incl. resumed)")
+          f"{dt:.1f} s this run, {comp} computed ({rate}), {stats.get('resumed', 0)} resumed")
     print(f"wrote {npz} and {csv_path}")
+    args.result = dict(s, computed=comp, resumed=stats.get("resumed", 0), seconds=dt,
+                       queries_per_s=comp / max(dt, 1e-9), npz=str(npz), csv=str(csv_path))
     return 0
 
 
 def add_parser(sub):
+    from .cliargs import add_output_args
     p = sub.add_parser("score", help="score many attacks (resumable; .npz + .csv)")
     p.add_argument("attacks", nargs="?", default=None, help="attack file (.npz, dodge-attacks/1)")
     p.add_argument("--random", type=int, default=None, metavar="N",
@@ -472,6 +561,7 @@ def add_parser(sub):
                    help="--random ball speed range, m/s (default 6 12)")
     add_common_args(p)
     add_sweep_args(p)
+    add_output_args(p)
     p.set_defaults(func=run_score)
     return p
 
@@ -483,9 +573,12 @@ def main(argv=None) -> int:
     from .errors import DodgeError
     ap = argparse.ArgumentParser(prog="dodge")
     add_parser(ap.add_subparsers(dest="cmd", required=True))
-    args = ap.parse_args(["score"] + list(sys.argv[1:] if argv is None else argv))
+    argv = ["score"] + list(sys.argv[1:] if argv is None else argv)
+    args = ap.parse_args(argv)
+    args.argv = argv
     try:
-        return int(args.func(args) or 0)
+        from .cli import _run
+        return _run(args)
     except (DodgeError, FileNotFoundError, ValueError, KeyError) as e:
         print(f"dodge score: error: {e}", file=sys.stderr)
         return 2

@@ -266,3 +266,50 @@ def test_local_runner_chunks(engine, queries):
     chunks = [(0, 7), (7, 24)]
     got = list(LocalRunner(engine).run_chunks(states, attacks, chunks))
     assert [i for i, _ in got] == [0, 1] and [r.n for _, r in got] == [7, 17]
+
+
+def test_sigint_saves_prints_resume_and_exits_130(graph_file, tmp_path, capsys):
+    """Ctrl-C (SIGINT) during scoring: chunks kept, one line with the resume command,
+    exit 130, no traceback; the resume reuses the saved queries and counts only
+    its own work in the rate."""
+    out = tmp_path / "int"
+    args = ["--graph", str(graph_file), "--out", str(out), "--chunk-size", "1"] + SWEEP_ARGS
+    proc = subprocess.Popen([sys.executable, "-m", "dodge.score"] + args, env=dict(os.environ),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    cdir = output_paths(out)[2]
+    t0 = time.time()
+    try:
+        while time.time() - t0 < 120 and proc.poll() is None:
+            if len(_chunks(cdir)) >= 3:
+                os.kill(proc.pid, signal.SIGINT)
+                break
+            time.sleep(0.001)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = err.decode()
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if "resume with:" in ln]
+    assert len(lines) == 1 and "dodge score --graph" in lines[0], err[-2000:]
+    done = len(_chunks(cdir))
+    total = 6 * 3 * 2 * 2
+    assert 3 <= done < total and (cdir / "queries.npz").is_file()
+    assert not output_paths(out)[0].exists()
+    assert main(args + ["--json"]) == 0                       # resumed in this process
+    cap = capsys.readouterr()
+    import json
+    doc = json.loads(cap.out)
+    assert "reusing the queries" in cap.err
+    assert doc["resumed"] >= done and doc["computed"] == total - doc["resumed"]
+    assert doc["queries"] == total
+
+
+def test_quiet_prints_nothing(graph_file, tmp_path, capsys):
+    out = tmp_path / "q"
+    assert main(["--random", "4", "--graph", str(graph_file), "--backend", "numba",
+                 "--out", str(out), "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert cap.out == "" and "4/4" not in cap.err
+    assert output_paths(out)[0].is_file()
