@@ -105,9 +105,13 @@ def cmd_build(args) -> int:
     print(f"building a motion graph from {len(ms.clips)} clips ({ms.total_frames} frames)")
     g = build_graph(ms, cfg, progress=True)
     t1 = time.perf_counter()
-    grid = build_grids(g, horizon=args.horizon)
-    print(f"  {'grids':<22s} {time.perf_counter() - t1:8.2f} s  ({grid['paths']} dodge paths, "
-          f"{grid['bytes_per_node'] / 1024:.1f} KiB per node)")
+    grid = dict(paths=0)
+    if len(g.dodge_edges()):
+        grid = build_grids(g, horizon=args.horizon)
+        print(f"  {'grids':<22s} {time.perf_counter() - t1:8.2f} s  ({grid['paths']} dodge "
+              f"paths, {grid['bytes_per_node'] / 1024:.1f} KiB per node)")
+    else:
+        print("  no grids: the graph keeps no dodge")
     s = g.summary()
     print(f"frames {s['frames']}  transitions {s['transitions']} (found {s['transitions_found']})"
           f"  nodes {s['nodes']}  edges {s['edges']}")
@@ -125,7 +129,7 @@ def cmd_build(args) -> int:
     dt = time.perf_counter() - t0
     print(f"total {dt:.2f} s")
     args.result = dict(s, out=args.out, seconds=dt, grid_paths=int(grid["paths"]),
-                       grid_cells=int(len(g.arrays["grid_cells"])))
+                       grid_cells=int(len(g.arrays.get("grid_cells", ()))))
     return 0
 
 

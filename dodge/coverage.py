@@ -1,4 +1,4 @@
-"""``dodge coverage``: which attack directions and heights a motion set can dodge (issue 6).
+"""``dodge coverage``: which attack directions and heights a motion set can dodge (DESIGN.md §1).
 
 DESIGN.md §1 names "measuring coverage of a motion set" as a batch job.
 A :func:`dodge.attacks.sweep` of level balls (every azimuth × height ×
@@ -143,6 +143,10 @@ def write_coverage(table: dict, out, title: str | None = None, info: dict | None
 
 
 def run_coverage(args) -> int:
+    from .cliargs import require_extra
+    require_extra("matplotlib", "notebooks", "dodge coverage (the PNG heatmap)")
+    if args.scheduler:
+        require_extra("distributed", "dask", "dodge coverage --scheduler")
     from .score import (
         cross_queries,
         graph_fingerprint,

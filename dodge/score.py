@@ -498,6 +498,9 @@ def run_score(args) -> int:
     given = [x for x in (args.attacks, args.random, args.sweep or None) if x is not None]
     if len(given) != 1:
         raise ValueError("give exactly one of: an attack file, --random N, --sweep")
+    if args.scheduler:
+        from .cliargs import require_extra
+        require_extra("distributed", "dask", "dodge score --scheduler")
     stats, stage = {}, "loading the graph"
     npz, csv_path, cdir = output_paths(args.out)
     try:

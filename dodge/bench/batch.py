@@ -1,4 +1,4 @@
-"""``dodge bench batch``: attacks scored per second in batches (issue 6, DESIGN.md §6).
+"""``dodge bench batch``: attacks scored per second in batches (DESIGN.md §6).
 
 In one run, on the real boxing graph (box-1 + box-2 mirrored, retargeted
 onto box-1; or ``--graph FILE``) with seeded balls aimed at the head or chest
@@ -24,6 +24,8 @@ import argparse
 import os
 import tempfile
 import time
+
+from ..cliargs import names_list
 
 
 def _graph(args):
@@ -114,7 +116,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="dodge bench batch", description=__doc__.splitlines()[0])
     ap.add_argument("--graph", default=None, help="graph file (default: the real boxing graph)")
     ap.add_argument("--mocap", default=None, help="the shared mocap folder")
-    ap.add_argument("--backends", nargs="+", default=None)
+    ap.add_argument("--backends", nargs="+", default=None,
+                    help="back end names, space-separated (commas accepted)")
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 100, 1000, 10000])
     ap.add_argument("--n-small", type=int, default=1000,
                     help="queries that every size up to this one runs over (default 1000)")
@@ -144,7 +147,8 @@ def main(argv=None) -> int:
     print(f"graph: {g.n_nodes} nodes, {g.n_edges} edges; {n_all} queries made in "
           f"{time.perf_counter() - t0:.1f} s; {os.cpu_count()} CPUs")
     avail = available_backends()
-    backends = args.backends or [b for b in ("numba", "opencl", "numpy") if avail.get(b) == ""]
+    backends = (names_list(args.backends or [])
+                or [b for b in ("numba", "opencl", "numpy") if avail.get(b) == ""])
     from ..search.config import SearchConfig
     configs = {"default": SearchConfig(), "grid": SearchConfig(fallback="on_empty")}
     print(f"\n{'settings':<8s} {'back end':<8s} {'batch size':>10s} {'queries':>8s} "
@@ -191,5 +195,5 @@ def main(argv=None) -> int:
     print()
     for (cname, be), rate in best.items():
         print(f"best batch throughput, {cname} settings, {be}: {rate:,.0f} attacks/s")
-    print("(issue 6 goal: 10,000 attacks/s with the grid, >= 20x the loop)")
+    print("(goal: 10,000 attacks/s with the grid, >= 20x the loop)")
     return 0

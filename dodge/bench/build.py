@@ -1,4 +1,4 @@
-"""``dodge bench build``: graph build time on the real boxing data (issue 3).
+"""``dodge bench build``: graph build time on the real boxing data (DESIGN.md §6).
 
 DESIGN.md §6: "graph build time against minutes of mocap", as ratios between
 back ends measured in one run.  For box-1 + box-2 and for all three clips
@@ -15,6 +15,8 @@ import argparse
 import os
 import time
 from pathlib import Path
+
+from ..cliargs import names_list
 
 
 
@@ -36,7 +38,8 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="dodge bench build", description=__doc__.splitlines()[0])
     ap.add_argument("--mocap", default=None, help="the shared mocap folder")
-    ap.add_argument("--backends", nargs="+", default=None, help="distance back ends")
+    ap.add_argument("--backends", nargs="+", default=None,
+                    help="distance back ends, space-separated (commas accepted)")
     ap.add_argument("--quick", action="store_true", help="only box-1 + box-2 without mirroring")
     args = ap.parse_args(argv)
     box = _mocap(args.mocap) / "cmu-boxing"
@@ -47,7 +50,8 @@ def main(argv=None) -> int:
     if args.quick:
         sets = sets[:1]
     avail = available_backends()
-    backends = args.backends or [b for b in ("numba", "opencl", "numpy") if b in avail]
+    backends = (names_list(args.backends or [])
+                or [b for b in ("numba", "opencl", "numpy") if b in avail])
     print(f"{'set':<20s} {'frames':>7s} {'pairs':>11s} {'stage':<24s} {'seconds':>8s}")
     for label, names, mirror in sets:
         ms = load_motion_set([box / f"{n}.bvh" for n in names], annotations=ann, scale=0.01,

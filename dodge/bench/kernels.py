@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from ..backends import get_backend
+from ..cliargs import names_list
 from ..engine.masks import MaskConfig, placement
 from ..errors import BackendUnavailable
 
@@ -227,10 +228,11 @@ def format_table(rows) -> str:
 
 
 def main(argv=None) -> int:
-    """``dodge bench kernels [--pairs N] [--backends a,b] [--repeat R] [--work-group-size W]``."""
+    """``dodge bench kernels [--pairs N] [--backends A B] [--repeat R] [--work-group-size W]``."""
     ap = argparse.ArgumentParser(prog="dodge bench kernels", description=__doc__.split("\n")[0])
     ap.add_argument("--pairs", type=int, default=10000, help="pairs (sets) per kernel call")
-    ap.add_argument("--backends", default="numpy,numba,opencl", help="comma-separated names")
+    ap.add_argument("--backends", nargs="+", default=["numpy", "numba", "opencl"],
+                    help="back end names, space-separated (commas still accepted)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs (best is kept)")
     ap.add_argument("--numpy-pairs", type=int, default=200, help="pairs for the NumPy run")
     ap.add_argument("--work-group-size", type=int, default=None, help="OpenCL work-group size")
@@ -239,7 +241,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     ocl = {k: v for k, v in (("work_group_size", a.work_group_size), ("device", a.device))
            if v is not None}
-    rows = run_kernel_bench(a.pairs, tuple(a.backends.split(",")), a.repeat, a.numpy_pairs,
+    rows = run_kernel_bench(a.pairs, tuple(names_list(a.backends)), a.repeat, a.numpy_pairs,
                             opencl_options=ocl,
                             kernels=tuple(a.kernels.split(",")) if a.kernels else None)
     print(format_table(rows))

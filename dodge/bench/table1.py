@@ -1,4 +1,4 @@
-"""``dodge bench table1``: the paper's Table 1 on the real boxing data (issue 5).
+"""``dodge bench table1``: the paper's Table 1 on the real boxing data.
 
 {candidates found in the grid, not found} × {opencl, numba, numpy}:
 milliseconds per query (median) and candidates before and after pruning,
