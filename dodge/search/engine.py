@@ -21,6 +21,7 @@ import numpy as np
 from .. import transform2d as T2
 from ..attack import Attack, validate_attack_array
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+from ..kernel_cache import compile_notice
 from . import timing as TM
 from .config import SearchConfig
 from .grid import grid_candidates, grid_candidates_batch, grid_path_table
@@ -83,7 +84,7 @@ class Engine:
         self._gpaths = grid_path_table(a) if self._has_grid else None
         self._lock = threading.Lock()
         if warm_up:
-            self.warm_up()
+            compile_notice(self.warm_up)
 
     def warm_up(self) -> None:
         """Compile / build every kernel once (numba JIT, OpenCL programs) outside timings."""
