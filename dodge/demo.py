@@ -219,6 +219,6 @@ def add_parser(sub):
                    help="skip the second set of slower balls (5-8 m, 4-7 m/s, radius 6 cm)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto", help="numpy, numba, opencl or auto")
-    p.add_argument("--out", default="dodge-demo", help="output folder (default ./dodge-demo)")
+    p.add_argument("--out", "-o", default="dodge-demo", help="output folder (default ./dodge-demo)")
     p.add_argument("--rebuild", action="store_true", help="ignore the cached graph")
     p.set_defaults(func=run_demo)
