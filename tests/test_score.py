@@ -313,3 +313,17 @@ def test_quiet_prints_nothing(graph_file, tmp_path, capsys):
     cap = capsys.readouterr()
     assert cap.out == "" and "4/4" not in cap.err
     assert output_paths(out)[0].is_file()
+
+
+def test_interrupt_while_making_queries_says_nothing_was_scored(graph_file, tmp_path, capsys,
+                                                                monkeypatch):
+    import dodge.score as S
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(S, "_make_queries", interrupted)
+    rc = main(["--random", "5", "--graph", str(graph_file), "--out", str(tmp_path / "g")])
+    assert rc == 130
+    err = capsys.readouterr().err
+    assert "while making the queries; nothing was scored yet; resume with: dodge score" in err
+    assert not output_paths(tmp_path / "g")[0].exists()
