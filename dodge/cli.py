@@ -145,8 +145,10 @@ def cmd_annotate(args) -> int:
         d, a = len(ann.select("dodge", c.name)), len(ann.select("attack", c.name))
         print(f"{c.name}: proposed {d} dodges, {a} attacks")
     result = dict(out=args.out, dodges=ann.n_dodges, attacks=ann.n_attacks)
-    if args.out == "-":
-        json.dump(ann.to_dict(), sys.__stdout__ if args.json else sys.stdout, indent=1)
+    if args.out == "-" and args.json:
+        result["annotations"] = ann.to_dict()       # one JSON object on stdout
+    elif args.out == "-":
+        json.dump(ann.to_dict(), sys.stdout, indent=1)
         print()
     else:
         out = Path(args.out)
