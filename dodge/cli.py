@@ -148,8 +148,9 @@ def cmd_annotate(args) -> int:
     if args.out == "-" and args.json:
         result["annotations"] = ann.to_dict()       # one JSON object on stdout
     elif args.out == "-":
-        json.dump(ann.to_dict(), sys.stdout, indent=1)
-        print()
+        out = getattr(args, "stdout", None) or sys.stdout    # the real one, even with --quiet
+        json.dump(ann.to_dict(), out, indent=1)
+        out.write("\n")
     else:
         out = Path(args.out)
         if out.exists() and not args.force:
@@ -246,6 +247,7 @@ def _run(args) -> int:
     if quiet and hasattr(args, "no_progress"):
         args.no_progress = True
     args.result = None
+    args.stdout = sys.stdout          # for output the user asked for on stdout ('-o -')
     if quiet:
         sink = open(os.devnull, "w")
     elif as_json:
