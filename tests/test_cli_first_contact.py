@@ -13,6 +13,13 @@ from dodge.cli import main
 from dodge.graph.io import load_graph
 
 
+@pytest.fixture(autouse=True)
+def fresh_unit_warnings(monkeypatch):
+    """Unit warnings show once per clip and process: start each test afresh."""
+    import dodge.motion.units as U
+    monkeypatch.setattr(U, "_WARNED", set())
+
+
 def test_version(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--version"])

@@ -13,6 +13,13 @@ from dodge.motion.units import UnitWarning, check_units, standing_height
 from dodge.motionset import load_motion_set
 
 
+@pytest.fixture(autouse=True)
+def fresh_unit_warnings(monkeypatch):
+    """Unit warnings show once per clip and process: start each test afresh."""
+    import dodge.motion.units as U
+    monkeypatch.setattr(U, "_WARNED", set())
+
+
 @pytest.mark.realdata
 def test_wrong_scale_warns_naming_scale(boxing):
     with pytest.warns(UnitWarning, match=r"standing height 131 m .*--scale 0.01"):
