@@ -122,12 +122,13 @@ class Player:
         if self.plan is not None:
             from .search.synth import sample_segments
             seg = self.plan["seg"]
-            root, rot = sample_segments(g, seg, np.array([self.plan["t"]]))
+            root, rot, trans = sample_segments(g, seg, np.array([self.plan["t"]]),
+                                               with_translations=True)
             w = np.asarray(seg["w_node"], np.float64)
             root_w = T2.apply_points(w, root)
             rot = np.array(rot)
             rot[:, 0] = Q.multiply(T2.yaw_quat(w[2]), rot[:, 0])
-            return forward_kinematics(g.skeleton, root_w, Q.normalize(rot))[0][0]
+            return forward_kinematics(g.skeleton, root_w, Q.normalize(rot), trans)[0][0]
         a = g.arrays
         o = a["frame_offsets"]
         e = self.state.edge
@@ -142,4 +143,6 @@ class Player:
         root_w = T2.apply_points(tr, root)
         rot = np.array(rot)
         rot[0] = Q.multiply(T2.yaw_quat(tr[2]), rot[0])
-        return forward_kinematics(g.skeleton, root_w[None], rot[None])[0][0]
+        trans = g.frame_translations(o[e] + i0, o[e] + i1, w)
+        return forward_kinematics(g.skeleton, root_w[None], rot[None],
+                                  None if trans is None else trans[None])[0][0]

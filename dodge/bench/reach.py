@@ -152,8 +152,7 @@ def make_balls(engine, states, seed, distance=(2.5, 6.0), speed=(5.0, 14.0), rad
 
 def motion_metrics(clip, foot_idx, contact=0.03):
     """``(largest per-frame joint displacement m, foot-slide speeds m/s in contact)``."""
-    from ..motion.skeleton import forward_kinematics
-    pos = forward_kinematics(clip.skeleton, clip.root_pos, clip.rotations)[0]
+    pos = clip.positions()
     if len(pos) < 2:
         return 0.0, np.zeros(0)
     step = np.linalg.norm(np.diff(pos, axis=0), axis=-1)

@@ -10,10 +10,13 @@ body spheres and dodge masks (the region engine, when available).
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
 from .. import transform2d as T2
+from ..annotations import NO_DODGES
+from ..motion.units import check_units
 from . import edges as EG
 from .config import GraphConfig
 from .model import MotionGraph
@@ -147,6 +150,10 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
 
     # 1. positions and the distance matrix → transitions
     positions = [c.positions() for c in clips]
+    for c in clips:
+        check_units(c)
+    if not any(a["kind"] == "dodge" for a in actions):
+        warnings.warn(NO_DODGES, UserWarning, stacklevel=2)
     prog.stage("forward kinematics")
     forb = _forbidden(actions, n_frames, int(round(cfg.action_margin_s * fps)))
     wj = None
@@ -189,7 +196,11 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
 
     # 3. edges: frames in local frames, end transforms
     E_src, E_dst, E_kind, E_clip, E_f0, E_clip_to, E_f_to, E_cost = ([] for _ in range(8))
-    roots, rots, ends = [], [], []
+    roots, rots, ends, trans = [], [], [], []
+    # per-joint translations (position channels on non-root joints, as in
+    # 6-channel Mixamo / Bandai Namco rigs) travel with the frames
+    has_tr = any(c.translations is not None for c in clips)
+    local_t = [_local_translations(c) for c in clips] if has_tr else None
     ground = [EG.ground_frames(c.root_pos, c.rotations[:, 0]) for c in clips]
     for c, clip in enumerate(clips):
         nf = node_frames[c]
@@ -198,6 +209,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
             rp, rot = EG.to_local(clip.root_pos[a:b], clip.rotations[a:b], origin)
             roots.append(rp)
             rots.append(rot)
+            if has_tr:
+                trans.append(local_t[c][a:b])
             ends.append(T2.compose(T2.invert(origin), ground[c][b]))
             E_src.append(node_id(c, a)); E_dst.append(node_id(c, b)); E_kind.append(0)
             E_clip.append(c); E_f0.append(a); E_clip_to.append(c); E_f_to.append(b)
@@ -213,6 +226,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         lrp, lrot = EG.to_local(rp, rot, origin)
         roots.append(lrp)
         rots.append(lrot)
+        if has_tr:
+            trans.append(EG.blend_translations(local_t[ca][i:i + K], local_t[cb][j:j + K]))
         ends.append(T2.compose(T2.invert(origin), land))
         E_src.append(node_id(ca, i)); E_dst.append(node_id(cb, j + K)); E_kind.append(1)
         E_clip.append(ca); E_f0.append(i); E_clip_to.append(cb); E_f_to.append(j)
@@ -232,6 +247,10 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         frame_rot=np.concatenate(rots).astype(np.float32),
         edge_end=np.asarray(ends, np.float32).reshape(E, 3),
     )
+    if has_tr:
+        ft = np.concatenate(trans).astype(np.float32)
+        ft[:, 0] = arrays["frame_root"]
+        arrays["frame_trans"] = ft
 
     # 4. action flags: each action lies whole in one clip edge
     edge_dodge = np.full(E, -1, np.int32)
@@ -274,8 +293,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     fo = arrays["frame_offsets"]
     frame_flags = np.zeros(int(fo[-1]), np.uint8)
     trans = np.nonzero(arrays["edge_kind"] == 1)[0]
-    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"])[0] \
-        if trans.size else None
+    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"],
+                                   arrays.get("frame_trans"))[0] if trans.size else None
     for e in range(E):
         n = int(fo[e + 1] - fo[e])
         if arrays["edge_kind"][e] == 0:
@@ -330,6 +349,16 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         prog.stage("reactive entries")
     graph.meta["stage_seconds"] = prog.times
     return graph
+
+
+def _local_translations(clip):
+    """``(F, J, 3)`` float64 metres: the clip's per-joint translations, its
+    offsets where it has none (rows 1..J-1 are parent-frame, so the edges'
+    local frames leave them unchanged; row 0 is rewritten to ``frame_root``)."""
+    if clip.translations is not None:
+        return clip.translations.astype(np.float64)
+    off = clip.skeleton.offsets.astype(np.float64)
+    return np.broadcast_to(off, (clip.n_frames,) + off.shape)
 
 
 def _cap_transitions(ca, i, cb, j, dist, max_out, max_in, radius):

@@ -21,6 +21,7 @@ import numpy as np
 from .. import transform2d as T2
 from ..attack import Attack, validate_attack_array
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+from ..kernel_cache import compile_notice
 from . import timing as TM
 from .config import SearchConfig
 from .grid import grid_candidates, grid_candidates_batch, grid_path_table
@@ -85,7 +86,7 @@ class Engine:
         self._gpaths = grid_path_table(a) if self._has_grid else None
         self._lock = threading.Lock()
         if warm_up:
-            self.warm_up()
+            compile_notice(self.warm_up)
 
     def _init_entries(self) -> None:
         """The reactive-entry arrays (computed now if the graph was saved without them)."""
@@ -142,6 +143,11 @@ class Engine:
             att32, off, self._spheres, self._frame_off, np.array([0, 1], np.int32), e, f, f,
             np.full(1, self.fps, np.float32), np.array([[1, 0, 0, 0]], np.float32),
             np.zeros(1, np.int32))
+        # the batched grid lookup and the reactive candidates, as a query runs them
+        if self._has_grid:
+            grid_candidates_batch(a, [q["node"]], [q["att"]], self.config.grid)
+        if self.config.entries:
+            evaluate_reactive(self, [q], False, BatchResult.empty(1), np.arange(1))
 
     # ------------------------------------------------------------------ helpers
     def initial_state(self, edge=None, transform=(0.0, 0.0, 0.0)) -> State:

@@ -14,17 +14,18 @@ from ..motion import quat as Q
 from ..motion.skeleton import Clip
 
 
-def sample_segments(graph, seg, times):
-    """Root ``(T, 3)`` and rotations ``(T, J, 4)`` in the node frame at query ``times``.
+def sample_segments(graph, seg, times, with_translations=False):
+    """Root ``(T, 3)`` and rotations ``(T, J, 4)`` in the node frame at query ``times``
+    (and the per-joint translations ``(T, J, 3)`` or None, with ``with_translations``).
 
     A reactive timeline (``seg["entry_seg"]``) switches at ``entry_t`` from
     the continuation into the run-up; over the following ``blend_s`` seconds
     the pose blends from the continuation (its segment played on) to the
-    run-up with Kovar's ease-in/out weights: root positions linearly, joint
-    rotations by slerp.
+    run-up with Kovar's ease-in/out weights: root positions (and per-joint
+    translations) linearly, joint rotations by slerp.
     """
     times = np.asarray(times, np.float64)
-    root, rot = _sample(graph, seg, times)
+    root, rot, trans = _sample(graph, seg, times)
     j = int(seg.get("entry_seg", -1))
     if j > 0 and seg.get("blend_s", 0.0) > 0:
         t_e, b = float(seg["entry_t"]), float(seg["blend_s"])
@@ -32,11 +33,15 @@ def sample_segments(graph, seg, times):
         if inb.any():
             tb = times[inb]
             cont = {k: np.asarray(seg[k])[j - 1:j] for k in ("edge", "t0", "f0", "rate", "place")}
-            ra, qa = _sample(graph, cont, tb)
+            ra, qa, ta = _sample(graph, cont, tb)
             u = (tb - t_e) / b
             wa = 2 * u ** 3 - 3 * u ** 2 + 1          # weight of the continuation
             root[inb] = wa[:, None] * ra + (1 - wa)[:, None] * root[inb]
             rot[inb] = Q.slerp(qa, rot[inb], (1 - wa)[:, None])
+            if trans is not None:
+                trans[inb] = wa[:, None, None] * ta + (1 - wa)[:, None, None] * trans[inb]
+    if with_translations:
+        return root, rot, trans
     return root, rot
 
 
@@ -61,7 +66,7 @@ def _sample(graph, seg, times):
     root_n = T2.apply_points(tr, root)
     rot = np.array(rot)
     rot[:, 0] = Q.multiply(T2.yaw_quat(yaw), rot[:, 0])
-    return root_n, rot
+    return root_n, rot, graph.frame_translations(g0, g1, w)
 
 
 def synthesize(engine, state, result, fps=None, name="dodge") -> Clip:
@@ -73,9 +78,11 @@ def synthesize(engine, state, result, fps=None, name="dodge") -> Clip:
     seg = result.segments
     T = int(np.floor(seg["end_t"] * fps + 1e-9)) + 1
     times = np.arange(T) / fps
-    root, rot = sample_segments(g, seg, times)
+    root, rot, trans = sample_segments(g, seg, times, with_translations=True)
     w = np.asarray(seg["w_node"], np.float64)
     root_w = T2.apply_points(w, root)
     rot[:, 0] = Q.multiply(T2.yaw_quat(w[2]), rot[:, 0])
+    if trans is not None:
+        trans[:, 0] = root_w
     return Clip(name, fps, g.skeleton, root_w.astype(np.float32),
-                Q.normalize(rot).astype(np.float32))
+                Q.normalize(rot).astype(np.float32), trans)
