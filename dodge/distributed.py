@@ -32,10 +32,12 @@ __all__ = ["ClusterRunner", "dodge_batch", "merge", "pack", "results_equal", "un
 
 RESULT_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
                  "t_align", "t_dodge", "dodge_edge", "source", "candidates", "after_timing",
-                 "after_pruning", "evaluated", "safe", "grid_candidates", "w_node")
+                 "after_pruning", "evaluated", "safe", "grid_candidates", "w_node", "dodge_window")
 SEG_FIELDS = ("edge", "t0", "f0", "rate", "place")
+ENTRY_FIELDS = ("entry_seg", "entry_t", "blend_s")     # per chosen row; -1 / NaN: no entry
 PACKED_KEYS = frozenset(RESULT_FIELDS + ("path_offsets", "path_edges", "seg_rows", "seg_offsets",
-                                         "seg_end_t") + tuple("seg_" + k for k in SEG_FIELDS))
+                                         "seg_end_t") + tuple("seg_" + k for k in SEG_FIELDS)
+                        + tuple("seg_" + k for k in ENTRY_FIELDS))
 
 
 # --------------------------------------------------------------------------- wire format
@@ -65,6 +67,9 @@ def pack(r: BatchResult) -> dict:
             d["seg_" + k] = np.zeros((0, 4) if k == "place" else 0,
                                      np.int32 if k == "edge" else np.float64)
     d["seg_end_t"] = np.array([ch[i]["end_t"] for i in rows], np.float64)
+    d["seg_entry_seg"] = np.array([ch[i].get("entry_seg", -1) for i in rows], np.int64)
+    d["seg_entry_t"] = np.array([ch[i].get("entry_t", np.nan) for i in rows], np.float64)
+    d["seg_blend_s"] = np.array([ch[i].get("blend_s", np.nan) for i in rows], np.float64)
     return d
 
 
@@ -81,6 +86,9 @@ def unpack(d) -> BatchResult:
         rec = {k: np.array(d["seg_" + k][s0:s1]) for k in SEG_FIELDS}
         rec["path"] = r.path(row).copy()
         rec["end_t"] = float(d["seg_end_t"][j])
+        if "seg_entry_seg" in d and int(d["seg_entry_seg"][j]) >= 0:
+            rec.update(entry_seg=int(d["seg_entry_seg"][j]), entry_t=float(d["seg_entry_t"][j]),
+                       blend_s=float(d["seg_blend_s"][j]))
         chosen[row] = rec
     if chosen:
         r.seg["chosen"] = chosen
@@ -99,7 +107,7 @@ def _merge_packed(ps) -> dict:
                                    ).astype(np.int32)
     d["seg_offsets"] = np.concatenate([[0]] + [p["seg_offsets"][1:] + sbase[i]
                                                 for i, p in enumerate(ps)]).astype(np.int64)
-    for k in SEG_FIELDS + ("end_t",):
+    for k in SEG_FIELDS + ("end_t",) + ENTRY_FIELDS:
         d["seg_" + k] = np.concatenate([p["seg_" + k] for p in ps])
     return d
 

@@ -1,12 +1,16 @@
-"""``dodge bench table1``: the paper's Table 1 on the real boxing data.
+"""``dodge bench table1``: the paper's Table 1 on the real boxing data, on its axes.
 
-{candidates found in the grid, not found} × {opencl, numba, numpy}:
-milliseconds per query (median) and candidates before and after pruning,
-measured in one run, once with the paper's settings (``align="start"``,
-whole-attack pruning, the full enumeration only when the grid cell is
-empty) and once with the defaults.  The paper's figures (Pentium 4 with a
-GeForce FX5700): 14 ms with the grid, 225 ms without; about 5 → 3 and
-100 → 70 candidates before → after pruning.
+{grid candidates present, absent} × {pruning on, pruning off: every
+candidate to the exact distance} × back end: milliseconds per query
+(median), candidates before and after pruning, and the share of queries
+answered by the grid, measured in one run, for the graph search (the
+paper's, through nodes) with the paper's settings (``align="start"``,
+whole-attack pruning, the full enumeration only when the grid has no
+candidate) and with the defaults, plus the reactive search for comparison.
+The paper's figures (Pentium 4 with a GeForce FX5700) are printed beside:
+14 / 18 ms with candidates in the grid, 225 / 496 ms without (pruning on /
+off); about 5 → 3 and 100 → 70 candidates before → after pruning; the grid
+used in about 90 % of queries.
 
 Attacks: seeded balls (5–8 m away, 4–7 m/s, radius 6 cm) aimed at the head
 or chest of the character idling in the graph, cropped to the part within
@@ -20,10 +24,10 @@ import numpy as np
 
 
 def _run(engine, states, balls):
-    rows = {"grid": [], "full": []}
+    rows = {"grid": [], "full": [], "reactive": []}
     for st, b in zip(states, balls):
         r = engine.dodge(st, b)
-        src = "grid" if r.source == "grid" else "full"
+        src = r.source if r.source in rows else "full"
         c = r.counts
         rows[src].append((r.stage_ms["total"], c.get("candidates", 0), c.get("after_timing", 0),
                           c.get("after_pruning", 0), r.found))
@@ -62,30 +66,36 @@ def main(argv=None) -> int:
         cropped.append(b.crop(tgt, 1.5))
     avail = available_backends()
     backends = args.backends or [b for b in ("opencl", "numba", "numpy") if avail.get(b) == ""]
-    paper = dict(align="start", prune="whole", fallback="on_empty")
+    paper = dict(align="start", prune="whole", fallback="on_empty", entries=False)
+    graph = dict(entries=False)
     settings = [("paper", SearchConfig(**paper)),
-                ("paper, no grid", SearchConfig(use_grid=False, **paper)),
-                ("default", SearchConfig()),
-                ("default, no grid", SearchConfig(use_grid=False))]
+                ("paper, no prune", SearchConfig(pruning=False, **paper)),
+                ("graph default", SearchConfig(**graph)),
+                ("graph, no prune", SearchConfig(pruning=False, **graph)),
+                ("reactive", SearchConfig())]
     print(f"Table 1 on box-1+2 mirrored ({g.n_nodes} nodes, {g.n_edges} edges); "
           f"{args.n} queries ({args.numpy_n} for numpy)")
     print(f"{'settings':<17s} {'backend':<7s} {'source':<10s} {'queries':>7s} {'ms median':>9s} "
-          f"{'ms p95':>7s} {'cands':>6s} {'timed':>6s} {'pruned':>6s} {'safe':>5s}")
+          f"{'ms p95':>7s} {'cands':>6s} {'timed':>6s} {'pruned':>6s} {'safe':>5s} "
+          f"{'grid share':>10s}")
     for sname, cfg in settings:
         for be in backends:
             eng = Engine(g, backend=be, config=cfg)
             n = args.numpy_n if be == "numpy" else args.n
             rows = _run(eng, states[:n], cropped[:n])
-            for src, label in (("grid", "in grid"), ("full", "not found")):
+            share = len(rows["grid"]) / max(n, 1)
+            for src, label in (("grid", "in grid"), ("full", "not found"),
+                               ("reactive", "reactive")):
                 r = np.array(rows[src], dtype=float).reshape(-1, 5)
                 if not len(r):
                     continue
                 print(f"{sname:<17s} {be:<7s} {label:<10s} {len(r):7d} {np.median(r[:, 0]):9.2f} "
                       f"{np.percentile(r[:, 0], 95):7.2f} {r[:, 1].mean():6.1f} "
                       f"{r[:, 2].mean():6.1f} "
-                      f"{r[:, 3].mean():6.1f} {int(r[:, 4].sum()):5d}")
-    print("paper (Pentium 4 + GeForce FX5700): in grid 14 ms, 5 -> 3 candidates; "
-          "not found 225 ms, 100 -> 70 candidates")
+                      f"{r[:, 3].mean():6.1f} {int(r[:, 4].sum()):5d} {share:10.0%}")
+    print("paper (Pentium 4 + GeForce FX5700): in grid 14 ms (no pruning 18 ms), 5 -> 3 "
+          "candidates; not found 225 ms (no pruning 496 ms), 100 -> 70 candidates; "
+          "grid used in about 90% of queries")
     print("cands: candidates; timed: after retiming (p in bounds); pruned: after slab-mask "
           "pruning; safe: queries with a collision-free path")
     return 0

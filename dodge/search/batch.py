@@ -48,6 +48,7 @@ class BatchResult:
     found : bool; reason : int8 code (``REASONS``); kind : int8 (0 none, 1 dodge, 2 evade)
     p, Va, Vd, Vt, V, min_distance (m), t_min (s), t_align (s), t_dodge (s) : float64
     dodge_edge : int32 (-1 none); source : int8 index into ``SOURCES``
+    dodge_window : (n, 2) float64 -- query seconds of the retimed dodge range (start, end)
     candidates, after_timing, after_pruning, evaluated, safe : int32 counts per stage
     grid_candidates : int32 (the grid's count when the full enumeration followed)
     path_offsets (n+1,), path_edges : int32 CSR of the chosen paths
@@ -79,6 +80,7 @@ class BatchResult:
     path_edges: np.ndarray = None
     seg: dict = field(default_factory=dict, repr=False)
     w_node: np.ndarray = None
+    dodge_window: np.ndarray = None
 
     @classmethod
     def empty(cls, n: int) -> "BatchResult":
@@ -90,7 +92,8 @@ class BatchResult:
                    source=np.zeros(n, np.int8), candidates=np.zeros(n, np.int32),
                    after_timing=np.zeros(n, np.int32), after_pruning=np.zeros(n, np.int32),
                    evaluated=np.zeros(n, np.int32), safe=np.zeros(n, np.int32),
-                   grid_candidates=np.zeros(n, np.int32), w_node=np.zeros((n, 3)))
+                   grid_candidates=np.zeros(n, np.int32), w_node=np.zeros((n, 3)),
+                   dodge_window=f((n, 2), np.nan))
 
     def path(self, i: int) -> np.ndarray:
         return self.path_edges[self.path_offsets[i]:self.path_offsets[i + 1]]
@@ -159,7 +162,7 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
                                  engine._dodge_t, table.dodge_edge)
     evaluate_timelines(engine, qs, qidx, p, table.dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
                        seg_rate, seg_place, dwin, dplace, end_t, table.offsets, table.edges,
-                       exhaustive, out, rows)
+                       exhaustive, out, rows, prune=cfg.pruning and not exhaustive)
 
 
 def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
@@ -189,26 +192,31 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     atts = [np.asarray(q["att"], np.float32) for q in qs]
     att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int32)
     att32 = np.ascontiguousarray(np.concatenate(atts), np.float32)
-    # stage 4: pruning of dodge paths, one launch
+    # stage 4: pruning of dodge paths, one launch (without pruning, the same counts give Va
+    # afterwards, for the safe dodge candidates only: the others are never chosen)
+    do_prune = (not exhaustive) if prune is None else prune
     Va = np.ones(n)
     alive = np.ones(n, bool)
-    di = np.nonzero(is_dodge)[0]
-    if di.size:
-        pm = a["edge_mask"][dodge_edge[di]].astype(np.int32)
-        pl = np.ascontiguousarray(inv_placement(dplace[di]), np.float32)
+
+    def overlap(idx):
+        pm = a["edge_mask"][dodge_edge[idx]].astype(np.int32)
+        pl = np.ascontiguousarray(inv_placement(dplace[idx]), np.float32)
         if cfg.prune == "whole":
-            win = np.tile(np.array([-np.inf, np.inf], np.float32), (di.size, 1))
+            win = np.tile(np.array([-np.inf, np.inf], np.float32), (idx.size, 1))
         else:
-            win = np.ascontiguousarray(dwin[di], np.float32)
+            win = np.ascontiguousarray(dwin[idx], np.float32)
         cnt = engine.backend.impl.pair_overlap(att32, att_off, engine._mask_body,
-                                               engine._mask_avoid, qidx[di].astype(np.int32),
+                                               engine._mask_avoid, qidx[idx].astype(np.int32),
                                                pm, pl, win, engine.tables)
-        body = cnt["body"].sum(axis=1)
         avoid = cnt["avoid"].sum(axis=1)
         attk = cnt["attack"].sum(axis=1)
-        Va[di] = np.where(attk > 0, 1.0 - avoid / np.maximum(attk, 1), 1.0)
-        if (not exhaustive) if prune is None else prune:
-            alive[di[body > 0]] = False
+        Va[idx] = np.where(attk > 0, 1.0 - avoid / np.maximum(attk, 1), 1.0)
+        return cnt["body"].sum(axis=1)
+
+    di = np.nonzero(is_dodge)[0]
+    if di.size and do_prune:
+        body = overlap(di)
+        alive[di[body > 0]] = False
     out.after_pruning[rows] = np.bincount(qidx[alive], minlength=nq)
     had = out.after_timing[rows] > 0
     out.reason[rows[had]] = ALL_PRUNED
@@ -226,9 +234,13 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
         np.ascontiguousarray(seg_place[sel], np.float32), qidx[ii].astype(np.int32),
         stop_below=cfg.clearance)             # a hit candidate needs no exact distance
     md = md.astype(np.float64)
+    safe = md >= cfg.clearance
+    if not do_prune:
+        sd = ii[safe & is_dodge[ii]]
+        if sd.size:
+            overlap(sd)
     Vt = (1.0 - p[ii]) ** 2
     V = cfg.wa * Va[ii] + cfg.wd * md + cfg.wt * Vt
-    safe = md >= cfg.clearance
     qi = qidx[ii]
     out.evaluated[rows] = np.bincount(qi, minlength=nq)
     out.safe[rows] = np.bincount(qi[safe], minlength=nq)
@@ -258,6 +270,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     out.t_min[r] = tmin[best]
     out.dodge_edge[r] = dodge_edge[bk]
     out.t_dodge[r] = np.where(dodge_edge[bk] >= 0, dwin[bk, col], np.nan)
+    out.dodge_window[r] = dwin[bk]
     # chosen paths and timelines
     out.seg.setdefault("chosen", {})
     for row, k in zip(r, bk):
@@ -273,7 +286,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
 
 
 _ROW_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
-               "t_align", "t_dodge", "dodge_edge", "source", "w_node")
+               "t_align", "t_dodge", "dodge_edge", "source", "w_node", "dodge_window")
 _COUNT_FIELDS = ("candidates", "after_timing", "after_pruning", "evaluated", "safe")
 
 

@@ -31,6 +31,14 @@ class SearchConfig:
         all fail) or ``"on_empty"`` (the paper: only when the grid has none).
     max_paths : int: cap of the full enumeration per query.
     grid : GridConfig
+    grid_timing : bool: grid candidates are checked for timing at lookup
+        (only paths some p can align; else the next-nearest touched cell);
+        False gives the paper's lookup (the nearest touched cell, whatever
+        its timing).
+    grid_cells : int: with ``grid_timing``, the timed paths of this many
+        touched cells (nearest first) are the candidates.
+    pruning : bool: slab-mask pruning of graph candidates (False: every
+        candidate goes to the exact distance).
     entries : bool: reactive candidates (continue the current motion for τ,
         enter a dodge's run-up, dodge; DESIGN.md §4 "Reactive entries")
         before the graph search; False gives the paper's search alone.
@@ -58,6 +66,9 @@ class SearchConfig:
     fallback: str = "on_fail"
     max_paths: int = 20000
     grid: GridConfig = field(default_factory=GridConfig)
+    grid_timing: bool = True
+    grid_cells: int = 1
+    pruning: bool = True
     entries: bool = True
     per_dodge: int = 1
     align_shifts: tuple = (0.0, -0.05, -0.1, -0.15, 0.05, 0.1)

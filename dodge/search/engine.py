@@ -24,7 +24,8 @@ from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from ..kernel_cache import compile_notice
 from . import timing as TM
 from .config import SearchConfig
-from .grid import grid_candidates, grid_candidates_batch, grid_path_table
+from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed,
+                   grid_path_table)
 from .paths import PathTable, enumerate_paths
 from .prepare import prepare_batch
 from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish, merge_rows
@@ -312,8 +313,22 @@ class Engine:
         counts = np.zeros(n, np.int64)
         tables, owners = [], []
         if not exhaustive and cfg.use_grid and self._has_grid and n:
-            ids, counts = grid_candidates_batch(self.graph.arrays, [q["node"] for q in qs],
-                                                [q["att"] for q in qs], cfg.grid)
+            if cfg.grid_timing:
+                a = self.graph.arrays
+                edge = np.fromiter((q["edge"] for q in qs), np.int64, n)
+                lead = np.fromiter((q["lead"] for q in qs), np.float64, n)
+                fl0 = a["edge_flags"][edge]
+                col = 1 if cfg.align == "arrival" else 0
+                ids, counts, _ = grid_candidates_timed(
+                    a, [q["node"] for q in qs], [q["att"] for q in qs], cfg.grid, self._gpaths,
+                    lead, np.where(fl0 & SPEEDUP_OK, lead, 0.0),
+                    np.where(fl0 & SLOWDOWN_OK, lead, 0.0),
+                    np.fromiter((q["t_align"] for q in qs), np.float64, n),
+                    self._dodge_t[:, col], cfg.p_min, cfg.p_max, 0.5 / self.fps,
+                    cfg.grid_cells)
+            else:
+                ids, counts = grid_candidates_batch(self.graph.arrays, [q["node"] for q in qs],
+                                                    [q["att"] for q in qs], cfg.grid)
             if ids.size:
                 tables.append(self._gpaths.take(ids))
                 owners.append(np.repeat(np.arange(n), counts))
@@ -357,7 +372,8 @@ class Engine:
             p=pk, scaled_edges=scaled, Va=float(out.Va[i]), Vd=float(out.Vd[i]),
             Vt=float(out.Vt[i]), V=float(out.V[i]), min_distance=float(out.min_distance[i]),
             t_min=float(out.t_min[i]), t_align=float(out.t_align[i]),
-            t_dodge=float(out.t_dodge[i]), counts=counts, source=src, segments=seg)
+            t_dodge=float(out.t_dodge[i]), counts=counts, source=src, segments=seg,
+            dodge_window=(float(out.dodge_window[i, 0]), float(out.dodge_window[i, 1])))
 
     def evaluate(self, q, table: PathTable, exhaustive=False) -> DodgeResult:
         """Stages 3–5 for one prepared query and a candidate table."""

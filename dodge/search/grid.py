@@ -24,6 +24,8 @@ import numba as nb
 import numpy as np
 
 from .paths import PathTable, enumerate_paths
+from .timing import OK as _OK
+from .timing import solve_one
 
 
 @dataclass(frozen=True)
@@ -240,6 +242,124 @@ def _touched_nearest_batch(att, att_off, nodes, node_offsets, cells, cell, half,
         hi = node_offsets[nodes[i] + 1]
         j = _touched_nearest(att[att_off[i]:att_off[i + 1]], cells[lo:hi], cell, half, nx, ny)
         out[i] = lo + j if j >= 0 else -1
+
+
+@nb.njit(cache=True)
+def _touched_cells(att, node_cells, cell, half, nx, ny):
+    """Every touched non-empty cell of ``node_cells``: ``(indices, keys)`` nearest first.
+
+    Same nearness as :func:`_touched_nearest` (horizontal distance of the cell
+    centre from the root axis, ties by height), ties kept in discovery order.
+    """
+    n = node_cells.shape[0]
+    seen = np.zeros(n, np.bool_)
+    idx = np.empty(n, np.int64)
+    key = np.empty(n)
+    m = 0
+    for k in range(att.shape[0]):
+        x, y, z, r = att[k, 0], att[k, 1], att[k, 2], att[k, 3]
+        ix0 = max(0, int(np.floor((x - r + half) / cell)))
+        ix1 = min(nx - 1, int(np.floor((x + r + half) / cell)))
+        iz0 = max(0, int(np.floor((z - r + half) / cell)))
+        iz1 = min(nx - 1, int(np.floor((z + r + half) / cell)))
+        iy0 = max(0, int(np.floor((y - r) / cell)))
+        iy1 = min(ny - 1, int(np.floor((y + r) / cell)))
+        for iy in range(iy0, iy1 + 1):
+            for iz in range(iz0, iz1 + 1):
+                for ix in range(ix0, ix1 + 1):
+                    bx0 = ix * cell - half
+                    bz0 = iz * cell - half
+                    by0 = iy * cell
+                    dx = max(bx0 - x, 0.0, x - (bx0 + cell))
+                    dy = max(by0 - y, 0.0, y - (by0 + cell))
+                    dz = max(bz0 - z, 0.0, z - (bz0 + cell))
+                    if dx * dx + dy * dy + dz * dz > r * r:
+                        continue
+                    cid = (iy * nx + iz) * nx + ix
+                    j = np.searchsorted(node_cells, cid)
+                    if j < n and node_cells[j] == cid and not seen[j]:
+                        seen[j] = True
+                        cx = (ix + 0.5) * cell - half
+                        cz = (iz + 0.5) * cell - half
+                        idx[m] = j
+                        key[m] = np.sqrt(cx * cx + cz * cz) + 1e-6 * iy
+                        m += 1
+    order = np.argsort(key[:m], kind="mergesort")
+    return idx[:m][order], key[:m][order]
+
+
+@nb.njit(cache=True)
+def _timed_batch(att, att_off, nodes, node_offsets, cells, cell_offsets, cell_paths, cell, half,
+                 nx, ny, lead, lead_up, lead_down, target, t_pre, s_up, s_down, dodge_edge,
+                 dodge_off, p_min, p_max, tol, max_cells):
+    """Per query, the paths of the nearest touched cells that some p can time, from
+    the first ``max_cells`` cells that have any: ``(ids, counts, cells_tried)``."""
+    nq = nodes.shape[0]
+    counts = np.zeros(nq, np.int64)
+    tried = np.zeros(nq, np.int64)
+    cap = 256
+    ids = np.empty(cap, np.int32)
+    n = 0
+    for i in range(nq):
+        lo = node_offsets[nodes[i]]
+        hi = node_offsets[nodes[i] + 1]
+        order, _ = _touched_cells(att[att_off[i]:att_off[i + 1]], cells[lo:hi], cell, half, nx,
+                                  ny)
+        used = 0
+        for o in range(order.shape[0]):
+            c = lo + order[o]
+            tried[i] += 1
+            got = 0
+            for q in range(cell_offsets[c], cell_offsets[c + 1]):
+                pid = cell_paths[q]
+                de = dodge_edge[pid]
+                off = dodge_off[de] if de >= 0 else np.nan
+                _, code = solve_one(lead[i], lead_up[i], lead_down[i], t_pre[pid], s_up[pid],
+                                    s_down[pid], off, target[i], p_min, p_max, tol)
+                if code != _OK:
+                    continue
+                if n >= cap:
+                    cap *= 2
+                    tmp = np.empty(cap, np.int32)
+                    tmp[:n] = ids[:n]
+                    ids = tmp
+                ids[n] = pid
+                n += 1
+                got += 1
+            if got:
+                counts[i] += got
+                used += 1
+                if used >= max_cells:
+                    break
+    return ids[:n].copy(), counts, tried
+
+
+def grid_candidates_timed(a, nodes, atts, grid: GridConfig, gpaths: PathTable, lead, lead_up,
+                          lead_down, target, dodge_off, p_min, p_max, tol, max_cells=1):
+    """Grid candidates checked for timing at lookup (DESIGN.md §4 "Grid").
+
+    A path comes back only if some p within ``[p_min, p_max]`` brings its
+    dodge to the alignment moment ``target`` (s); when the nearest touched
+    cell has none that can, the next-nearest is tried; the paths of the first
+    ``max_cells`` cells with timed paths are returned.  Per query ``lead``,
+    ``lead_up``, ``lead_down`` (s) as :func:`dodge.search.timing.solve_p`
+    takes them; ``dodge_off (E,)`` the alignment point's offset in each
+    dodge edge (s).  Returns ``(ids, counts, cells_tried)``.
+    """
+    nodes = np.asarray(nodes, np.int64)
+    n = nodes.shape[0]
+    if n == 0:
+        return np.zeros(0, np.int32), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    att = np.ascontiguousarray(np.concatenate(atts), np.float64)
+    att_off = np.zeros(n + 1, np.int64)
+    np.cumsum([len(x) for x in atts], out=att_off[1:])
+    f64 = lambda v: np.ascontiguousarray(v, np.float64)  # noqa: E731
+    return _timed_batch(att, att_off, nodes, a["grid_node_offsets"], a["grid_cells"],
+                        a["grid_cell_offsets"], a["grid_cell_paths"], grid.cell, grid.half_extent,
+                        grid.nx, grid.ny, f64(lead), f64(lead_up), f64(lead_down), f64(target),
+                        f64(gpaths.t_pre), f64(gpaths.s_up), f64(gpaths.s_down),
+                        np.ascontiguousarray(gpaths.dodge_edge, np.int64), f64(dodge_off),
+                        float(p_min), float(p_max), float(tol), int(max_cells))
 
 
 def grid_candidates_batch(a, nodes, atts, grid: GridConfig):

@@ -23,6 +23,10 @@ class DodgeResult:
     min_distance : float, metres; ``t_min`` seconds (query time) when it occurs
     t_align : float -- the attack's alignment moment (s); ``t_dodge`` when the
         retimed dodge reaches its alignment point (s)
+    dodge_window : (float, float) -- query seconds of the retimed dodge range
+        (its annotated start and end), NaN without a dodge
+    entry_t : float -- when a reactive entry leaves the current motion (s), NaN
+        for a path through the graph's nodes
     counts : dict -- candidates at each stage
     source : ``"grid"``, ``"full"`` or ``"exhaustive"``
     stage_ms : dict -- milliseconds per stage
@@ -43,10 +47,15 @@ class DodgeResult:
     t_min: float = float("nan")
     t_align: float = float("nan")
     t_dodge: float = float("nan")
+    dodge_window: tuple = (float("nan"), float("nan"))
     counts: dict = field(default_factory=dict)
     source: str = ""
     stage_ms: dict = field(default_factory=dict)
     segments: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def entry_t(self) -> float:
+        return float(self.segments.get("entry_t", float("nan"))) if self.segments else float("nan")
 
     def __repr__(self) -> str:
         if not self.found:

@@ -22,6 +22,28 @@ from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 OK, NO_SCALABLE_EDGE, P_OUT_OF_RANGE, TOO_LATE = 0, 1, 2, 3
 
 
+@nb.njit(cache=True, inline="always")
+def solve_one(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_min, p_max,
+              tol):
+    """:func:`solve_p` for one candidate: ``(p, code)``."""
+    if np.isnan(dodge_off):
+        return 1.0, OK
+    t_nat = lead + t_pre + dodge_off
+    if abs(t_nat - target) <= tol:
+        return 1.0, OK
+    late = t_nat > target
+    S = (s_up + lead_up) if late else (s_down + lead_down)
+    if S <= 0.0:
+        return 1.0, NO_SCALABLE_EDGE
+    R = target - (t_nat - S)   # time left for the scalable part
+    if R <= 0.0:
+        return np.inf, TOO_LATE
+    pk = S / R
+    if pk < p_min or pk > p_max:
+        return pk, P_OUT_OF_RANGE
+    return pk, OK
+
+
 @nb.njit(cache=True)
 def solve_p(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_min, p_max,
             tol):
@@ -39,25 +61,8 @@ def solve_p(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_
     p = np.ones(n)
     code = np.zeros(n, np.int8)
     for k in range(n):
-        if np.isnan(dodge_off[k]):
-            continue
-        t_nat = lead[k] + t_pre[k] + dodge_off[k]
-        if abs(t_nat - target[k]) <= tol:
-            continue
-        late = t_nat > target[k]
-        S = (s_up[k] + lead_up[k]) if late else (s_down[k] + lead_down[k])
-        if S <= 0.0:
-            code[k] = NO_SCALABLE_EDGE
-            continue
-        R = target[k] - (t_nat - S)   # time left for the scalable part
-        if R <= 0.0:
-            code[k] = TOO_LATE
-            p[k] = np.inf
-            continue
-        pk = S / R
-        p[k] = pk
-        if pk < p_min or pk > p_max:
-            code[k] = P_OUT_OF_RANGE
+        p[k], code[k] = solve_one(lead[k], lead_up[k], lead_down[k], t_pre[k], s_up[k],
+                                  s_down[k], dodge_off[k], target[k], p_min, p_max, tol)
     return p, code
 
 
