@@ -7,9 +7,14 @@ command prints what matters: the OpenCL platforms and devices and the one
 dodge would choose, numba's version and threading layer, the cache folders
 (``POCL_CACHE_DIR``, ``NUMBA_CACHE_DIR``, ``DODGE_CACHE``), the mocap data
 folder (``DODGE_MOCAP``) and a short self-test of every back end against the
-NumPy reference on seeded inputs.  The exit status is 1 when a self-test
-fails (a disagreement, an error, or more than the time budget), else 0; a
-back end that cannot run here is reported with its reason, not as a failure.
+NumPy reference on seeded inputs.  Every OpenCL device is listed with its
+probe verdict (:func:`dodge.backends._opencl_runtime.probe_device`) and,
+for a known failure (a PoCL older than the CPU), what to do.  The exit
+status is 1 when a self-test fails (a disagreement, an error, or more than
+the time budget), or when a back end asked for with ``--backend`` cannot
+run here, else 0; otherwise a back end that cannot run here is reported
+with its reason, not as a failure.  ``--opencl-probe`` only probes the
+devices afresh and exits 1 when none passes (``.ci/run`` uses it).
 
 The self-test runs each back end's three kernels (``rasterise``,
 ``pair_overlap``, ``pair_min_distance``) once to warm up (JIT compilation,
@@ -30,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DIST_TOL", "DoctorConfig", "SelfTest", "add_parser", "main", "run_doctor",
-           "self_test", "selftest_inputs"]
+__all__ = ["DIST_TOL", "DoctorConfig", "SelfTest", "add_parser", "main", "opencl_probe",
+           "run_doctor", "self_test", "selftest_inputs"]
 
 #: Largest |distance difference| (metres) accepted between a back end and the reference.
 DIST_TOL = 1e-5
@@ -225,19 +230,24 @@ def self_test(name: str, want=None, config: DoctorConfig | None = None,
 
 # ----------------------------------------------------------------------------- report
 
-def _opencl_lines() -> list:
+def _opencl_lines(refresh: bool = False) -> list:
+    """Platforms, every device with its probe verdict (and advice), and the chosen device."""
     from .backends import _opencl_runtime as R
     from .errors import BackendUnavailable
     try:
         cl = R.import_cl()
     except BackendUnavailable as exc:
         return [f"  unavailable: {exc}"]
-    out = [f"  pyopencl {getattr(cl, 'VERSION_TEXT', '?')}"]
+    out = [f"  pyopencl {getattr(cl, 'VERSION_TEXT', '?')}; probe cache {R.probe_cache_path()}"]
+    for var in ("OCL_ICD_VENDORS", "OCL_ICD_FILENAMES"):
+        if os.environ.get(var):
+            out.append(f"  {var}={os.environ[var]!r} (the ICD loader reads only what it names)")
     try:
         platforms = cl.get_platforms()
     except Exception as exc:  # noqa: BLE001 - any ICD failure is the answer here
         return out + [f"  no OpenCL platform ({exc})"]
     k = 0
+    hints = []
     for i, p in enumerate(platforms):
         out.append(f"  platform {i}: {p.name.strip()} ({p.version.strip()})")
         try:
@@ -247,17 +257,51 @@ def _opencl_lines() -> list:
             continue
         for d in devs:
             kind = cl.device_type.to_string(d.type)
+            res = R.probe_device(d, refresh=refresh)
+            verdict = "probe ok" if res.ok else f"probe FAILED: {res.reason}"
             out.append(f"    device {k}: {d.name.strip()} [{kind}], {d.max_compute_units} compute "
-                       f"units, {d.global_mem_size / 2**30:.1f} GiB, {d.version.strip()}")
+                       f"units, {d.global_mem_size / 2**30:.1f} GiB, {d.version.strip()}; "
+                       f"{verdict}{' (cached)' if res.cached else ''}")
+            hint = "" if res.ok else R.advice(res.reason)
+            if hint and hint not in hints:
+                hints.append(hint)
             k += 1
+    for h in hints:
+        out.append(f"  what to do: {h}")
     env = os.environ.get("DODGE_OPENCL_DEVICE")
-    rule = f"DODGE_OPENCL_DEVICE={env!r}" if env else "first GPU, else first CPU"
+    rule = (f"DODGE_OPENCL_DEVICE={env!r}" if env else
+            "first GPU that passes the probe, else first CPU that passes")
     try:
         d = R.pick_device()
         out.append(f"  chosen device: {d.name.strip()} [{d.platform.name.strip()}] ({rule})")
     except BackendUnavailable as exc:
         out.append(f"  chosen device: none ({exc})")
     return out
+
+
+def opencl_probe(out=None) -> int:
+    """``dodge doctor --opencl-probe``: probe every device afresh (the cache is refreshed),
+    print one line per device, exit 0 when some device passes, else 1 (used by ``.ci/run``)."""
+    from .backends import _opencl_runtime as R
+    from .errors import BackendUnavailable
+    out = out or sys.stdout
+    try:
+        rows = R.probe_all(refresh=True)
+    except BackendUnavailable as exc:
+        print(f"opencl probe: no device: {exc}", file=out, flush=True)
+        return 1
+    for i, d, res in rows:
+        print(f"opencl probe: device {i}: {d.name.strip()} [{d.platform.name.strip()}, "
+              f"{d.platform.version.strip()}]: " + ("ok" if res.ok else f"FAILED: {res.reason}"),
+              file=out, flush=True)
+    ok = [r for r in rows if r[2].ok]
+    if not ok:
+        hints = sorted({R.advice(r.reason) for _, _, r in rows} - {""})
+        print("opencl probe: no device passes" + "".join(f"; {h}" for h in hints), file=out,
+              flush=True)
+        return 1
+    print(f"opencl probe: {len(ok)} of {len(rows)} devices pass", file=out, flush=True)
+    return 0
 
 
 def _numba_lines() -> list:
@@ -317,8 +361,12 @@ def _data_lines() -> list:
 
 
 def run_doctor(config: DoctorConfig | None = None, out=None,
-               backends=("numpy", "numba", "opencl")) -> int:
-    """Print the report (see module docstring) to ``out``; return the exit status."""
+               backends=("numpy", "numba", "opencl"), required=()) -> int:
+    """Print the report (see module docstring) to ``out``; return the exit status.
+
+    A back end named in ``required`` (``dodge doctor --backend NAME``) that
+    cannot run here is a failure (exit 1), not only reported.
+    """
     from . import __version__
     from .backends import get_backend
     cfg = config or DoctorConfig()
@@ -353,14 +401,18 @@ def run_doctor(config: DoctorConfig | None = None, out=None,
         times = f"warm-up {r.warm_s:.2f} s, test {r.test_s:.2f} s" if r.status != "unavailable" \
             else ""
         say(f"  {r.name:<7s}{r.status.upper():<12s}{r.detail}" + (f"  ({times})" if times else ""))
-    failed = [r.name for r in results if r.status == "failed"]
+    failed = [r.name for r in results
+              if r.status == "failed" or (r.status == "unavailable" and r.name in required)]
     say(f"\nresult: {'FAILED: ' + ', '.join(failed) if failed else 'ok'}")
     return 1 if failed else 0
 
 
 def _cmd(args) -> int:
+    if args.opencl_probe:
+        return opencl_probe()
     names = tuple(args.backend) if args.backend else ("numpy", "numba", "opencl")
-    return run_doctor(DoctorConfig(budget_s=args.budget, seed=args.seed), backends=names)
+    return run_doctor(DoctorConfig(budget_s=args.budget, seed=args.seed), backends=names,
+                      required=tuple(args.backend or ()))
 
 
 def add_parser(sub):
@@ -371,7 +423,9 @@ def add_parser(sub):
                    help="seconds for the self-tests after warm-up (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the self-test inputs")
     p.add_argument("--backend", action="append", choices=("numpy", "numba", "opencl"),
-                   help="test only this back end (may repeat)")
+                   help="test only this back end (may repeat); exit 1 if it cannot run here")
+    p.add_argument("--opencl-probe", action="store_true",
+                   help="only probe every OpenCL device afresh; exit 1 if none passes")
     p.set_defaults(func=_cmd)
     return p
 

@@ -66,7 +66,6 @@ BACKENDS = {"numpy": _make_numpy, "numba": _make_numba, "opencl": _make_opencl}
 
 _cache: dict = {}
 _cache_lock = threading.Lock()
-_warned_fallback = False
 
 
 # --------------------------------------------------------------------------- input checks
@@ -370,24 +369,20 @@ class Backend:
         return self.impl.pair_min_distance(*args, stop_below=stop_below)
 
 
-def _opencl_device_exists() -> tuple[bool, str]:
+def _opencl_auto_device():
+    """``(device, "")`` the automatic choice (a probed device, environment ignored), or
+    ``(None, reason)`` when OpenCL cannot run or no device passes the probe."""
     try:
         from . import _opencl_runtime as R
-        R.list_devices()
+        return R.pick_device(None, use_env=False), ""
     except BackendUnavailable as exc:
-        return False, str(exc)
-    return True, ""
+        return None, str(exc)
 
 
-def _opencl_gpu_exists() -> bool:
-    """Whether an OpenCL GPU (or accelerator) is there; False when OpenCL cannot run."""
-    try:
-        from . import _opencl_runtime as R
-        cl = R.import_cl()
-        return any(d.type & (cl.device_type.GPU | cl.device_type.ACCELERATOR)
-                   for d in R.list_devices())
-    except BackendUnavailable:
-        return False
+def _is_gpu(dev) -> bool:
+    from . import _opencl_runtime as R
+    cl = R.import_cl()
+    return bool(dev.type & (cl.device_type.GPU | cl.device_type.ACCELERATOR))
 
 
 def get_backend(name: str = "auto", **options) -> Backend:
@@ -396,11 +391,12 @@ def get_backend(name: str = "auto", **options) -> Backend:
     Parameters
     ----------
     name : {"auto", "numpy", "numba", "opencl"}
-        ``"auto"``: OpenCL when a GPU (or accelerator) device exists, or when
-        a device is named (``device=`` or ``$DODGE_OPENCL_DEVICE``); else
-        numba, which is the faster back end on a CPU (``dodge bench batch``
-        on PoCL: numba 2,003 vs OpenCL 154 attacks/s).  One warning is
-        logged when there is no OpenCL device at all.
+        ``"auto"``: OpenCL when a device is named (``device=`` or
+        ``$DODGE_OPENCL_DEVICE``), or when the first device that passes the
+        probe (:func:`dodge.backends._opencl_runtime.pick_device`) is a GPU
+        or accelerator; else numba, the faster back end on a CPU.  Choosing
+        numba is logged at INFO only, never as a warning (it is the intended
+        CPU back end, not a failure); ``dodge doctor`` shows why.
     **options
         OpenCL only: ``device`` (name substring or index; default
         ``$DODGE_OPENCL_DEVICE``, else the first GPU, else the first CPU),
@@ -415,24 +411,23 @@ def get_backend(name: str = "auto", **options) -> Backend:
     TypeError
         ``name`` is not a str.
     """
-    global _warned_fallback
     if not isinstance(name, str):
         raise TypeError(f"get_backend: name must be a str, got {name!r}")
     key_name = name.lower()
     if key_name == "auto":
-        ok, why = _opencl_device_exists()
         named = options.get("device") is not None or bool(os.environ.get("DODGE_OPENCL_DEVICE"))
-        if ok and (named or _opencl_gpu_exists()):
-            key_name = "opencl"
+        if named:
+            key_name = "opencl"          # a named device is used (or its probe failure raised)
         else:
-            if not ok and not _warned_fallback:
-                log.warning("dodge: no OpenCL device (%s); using the numba back end", why)
-                _warned_fallback = True
-            elif ok:
-                log.info("dodge: OpenCL only on the CPU; numba is faster there: using numba")
-            key_name = "numba"
-            options = {k: v for k, v in options.items()
-                       if k not in ("device", "work_group_size", "sphere_chunk")}
+            dev, why = _opencl_auto_device()
+            if dev is not None and _is_gpu(dev):
+                key_name = "opencl"
+            else:                        # the intended CPU back end: no warning
+                log.info("dodge: backend='auto' uses numba (%s)",
+                         why or "OpenCL only on the CPU, where numba is faster")
+                key_name = "numba"
+                options = {k: v for k, v in options.items()
+                           if k not in ("device", "work_group_size", "sphere_chunk")}
     if key_name not in BACKENDS:
         raise ValueError(f"get_backend: unknown back end {name!r}; choose from "
                          f"{['auto', *BACKENDS]}")

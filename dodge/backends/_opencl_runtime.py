@@ -1,4 +1,4 @@
-"""OpenCL plumbing for the OpenCL back end: devices, contexts, programs, queues.
+"""OpenCL plumbing for the OpenCL back end: devices, probing, contexts, programs, queues.
 
 Why this module exists: DESIGN.md §5 and STYLE.md (the pyopencl model) ask
 that kernel sources live in ``kernels/*.cl``, are built once per context and
@@ -7,24 +7,49 @@ include ``common.h``.  pyopencl is imported lazily: a machine without it (or
 without any OpenCL platform) gets :class:`dodge.errors.BackendUnavailable`
 when the back end is asked for, never at import time.
 
+Device probing (issue 12): a device is only chosen after a tiny probe
+program has been built *and run* on it (:func:`probe_device`).  Some
+drivers list a device that cannot compile anything: the PoCL wheel
+(``pocl-binary-distribution`` 3.0, LLVM 14) on a CPU newer than its LLVM
+(e.g. AMD Zen 5) fails every build with ``unknown target CPU 'generic'``.
+The probe's verdict is cached per device *and* driver (platform name and
+version, device name and version, driver version, pyopencl version) in
+memory and in ``$DODGE_CACHE/opencl-probe.json`` (default
+``~/.cache/dodge``), so each device is probed once per driver, not once per
+process; the file is only a shortcut (a corrupt or unwritable one is
+ignored).
+
 Device choice (:func:`pick_device`): an explicit ``device`` argument (an int
 index into :func:`list_devices`, or a case-insensitive substring of the
-device or platform name), else ``$DODGE_OPENCL_DEVICE`` (same syntax), else
-the first GPU, else the first CPU, else the first device of any kind.
+device or platform name), else ``$DODGE_OPENCL_DEVICE`` (same syntax); a
+named device that fails the probe raises :class:`BackendUnavailable` with
+the probe's reason.  Otherwise the first GPU or accelerator that passes the
+probe (platform order), else the first CPU that passes, else any other
+device that passes; a failing device is skipped (its reason is logged at
+INFO and reported by :func:`probe_all`), and when none passes the error
+lists every device with its reason and what to do (:func:`advice`).
 
 Thread safety: :class:`Runtime` keeps one command queue and one set of
-kernel objects per thread (``threading.local``); the program cache is
-guarded by a lock, so concurrent calls from several threads are safe.
+kernel objects per thread (``threading.local``); the program cache and the
+probe cache are guarded by locks, so concurrent calls from several threads
+are safe.
 """
 from __future__ import annotations
 
+import json
+import logging
 import os
 import threading
+from dataclasses import dataclass
+from pathlib import Path
 
 from .._paths import kernel_dir, kernel_source
 from ..errors import BackendUnavailable
 
-__all__ = ["KernelBuildError", "Runtime", "import_cl", "list_devices", "pick_device"]
+__all__ = ["KernelBuildError", "ProbeResult", "Runtime", "advice", "device_key", "import_cl",
+           "list_devices", "pick_device", "probe_all", "probe_device"]
+
+log = logging.getLogger("dodge.backends")
 
 
 class KernelBuildError(RuntimeError):
@@ -72,18 +97,171 @@ def _describe(devices) -> str:
                      for i, d in enumerate(devices))
 
 
-def pick_device(device=None):
-    """Choose a device (see module docstring); raises BackendUnavailable with the choices."""
+# --------------------------------------------------------------------------- probing
+#: The probe: a little float and integer arithmetic (sqrt, a loop, popcount,
+#: local memory and a barrier, like the real kernels), built and run on 4 items.
+PROBE_SOURCE = """
+__kernel void dodge_probe(__global float *x, __global uint *n, __local float *tmp)
+{
+    const int i = get_global_id(0), l = get_local_id(0);
+    tmp[l] = sqrt(x[i]);
+    barrier(CLK_LOCAL_MEM_FENCE);
+    float s = 0.0f;
+    for (int k = 0; k <= l; ++k)
+        s += tmp[k];
+    x[i] = s;
+    n[i] = popcount(n[i]);
+}
+"""
+#: Bump when :data:`PROBE_SOURCE` or the verdict's meaning changes (invalidates the cache).
+PROBE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """The verdict of :func:`probe_device`: ``ok``, and ``reason`` when not ok.
+
+    ``cached`` says whether it came from the cache (memory or file).
+    """
+
+    ok: bool
+    reason: str = ""
+    cached: bool = False
+
+
+_probe_lock = threading.Lock()
+_probe_memo: dict = {}
+
+
+def device_key(dev) -> str:
+    """The cache key of a device: platform, device, driver and pyopencl versions."""
     cl = import_cl()
-    devices = list_devices()
-    if device is None:
-        device = os.environ.get("DODGE_OPENCL_DEVICE") or None
-    if device is None:
-        for kind in (cl.device_type.GPU, cl.device_type.CPU):
-            for d in devices:
-                if d.type & kind:
-                    return d
-        return devices[0]
+    p = dev.platform
+    return " | ".join(x.strip() for x in (
+        f"v{PROBE_VERSION}", p.name, p.version, dev.name, dev.version, dev.driver_version,
+        getattr(cl, "VERSION_TEXT", "?")))
+
+
+def probe_cache_path() -> Path:
+    """``$DODGE_CACHE/opencl-probe.json`` (the rule of :func:`dodge.demo.cache_dir`)."""
+    d = os.environ.get("DODGE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "dodge")
+    return Path(d) / "opencl-probe.json"
+
+
+def _read_cache(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _write_cache(path: Path, key: str, res: ProbeResult) -> None:
+    from .._atomic import atomic_open
+    try:
+        data = _read_cache(path)
+        data[key] = {"ok": res.ok, "reason": res.reason}
+        with atomic_open(path, "w") as f:
+            json.dump(data, f, indent=1, sort_keys=True)
+    except OSError as exc:  # a read-only home: the probe is only a shortcut
+        log.debug("dodge: cannot write the OpenCL probe cache %s: %s", path, exc)
+
+
+def _probe_build(dev) -> ProbeResult:
+    """Build and run :data:`PROBE_SOURCE` on ``dev`` (uncached); never raises."""
+    cl = import_cl()
+    import numpy as np
+    try:
+        ctx = cl.Context([dev])
+        prg = cl.Program(ctx, PROBE_SOURCE)
+        try:
+            prg.build(devices=[dev])
+        except cl.Error as exc:
+            try:
+                blog = prg.get_build_info(dev, cl.program_build_info.LOG)
+            except cl.Error:
+                blog = ""
+            return ProbeResult(False, "building a probe kernel failed: "
+                               + ((blog or "").strip() or str(exc)).replace("\n", " / "))
+        q = cl.CommandQueue(ctx)
+        x = np.array([1.0, 4.0, 9.0, 16.0], np.float32)
+        n = np.array([0, 1, 3, 0xFFFFFFFF], np.uint32)
+        mf = cl.mem_flags
+        bx = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=x)
+        bn = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=n)
+        prg.dodge_probe(q, (4,), (4,), bx, bn, cl.LocalMemory(16))
+        cl.enqueue_copy(q, x, bx)
+        cl.enqueue_copy(q, n, bn)
+        q.finish()
+    except Exception as exc:  # noqa: BLE001 - any driver failure is the verdict
+        return ProbeResult(False, f"running a probe kernel failed: {type(exc).__name__}: "
+                           f"{str(exc).strip()}".replace("\n", " / "))
+    if x.tolist() != [1.0, 3.0, 6.0, 10.0] or n.tolist() != [0, 1, 2, 32]:
+        return ProbeResult(False, f"the probe kernel computed wrong values ({x.tolist()}, "
+                           f"{n.tolist()})")
+    return ProbeResult(True)
+
+
+def probe_device(dev, refresh: bool = False) -> ProbeResult:
+    """Whether ``dev`` builds and runs OpenCL C (cached: see the module docstring).
+
+    ``refresh=True`` probes again and replaces the cached verdict.
+    """
+    key = device_key(dev)
+    path = probe_cache_path()
+    with _probe_lock:
+        if not refresh:
+            hit = _probe_memo.get((str(path), key))
+            if hit is not None:
+                return ProbeResult(hit.ok, hit.reason, True)
+            entry = _read_cache(path).get(key)
+            if isinstance(entry, dict) and isinstance(entry.get("ok"), bool):
+                res = ProbeResult(entry["ok"], str(entry.get("reason", "")))
+                _probe_memo[(str(path), key)] = res
+                return ProbeResult(res.ok, res.reason, True)
+        res = _probe_build(dev)
+        _probe_memo[(str(path), key)] = res
+        _write_cache(path, key, res)
+    if not res.ok:
+        log.info("dodge: OpenCL device %s [%s] skipped: %s", dev.name.strip(),
+                 dev.platform.name.strip(), res.reason)
+    return res
+
+
+def advice(reason: str) -> str:
+    """What to do about a failed probe (``""`` when there is no specific advice)."""
+    if "unknown target cpu" in reason.lower():
+        return ("this PoCL is older than the CPU (the pocl-binary-distribution wheel's LLVM "
+                "does not know it): install the distribution's PoCL (Debian/Ubuntu: "
+                "`apt-get install pocl-opencl-icd`), which the pyopencl wheel finds next to "
+                "its own, or name a working device with DODGE_OPENCL_DEVICE")
+    return ""
+
+
+def probe_all(refresh: bool = False) -> list:
+    """``[(index, device, ProbeResult)]`` for every device of :func:`list_devices`."""
+    return [(i, d, probe_device(d, refresh)) for i, d in enumerate(list_devices())]
+
+
+def _order(cl, devices) -> list:
+    """Device indices: GPUs and accelerators (platform order), then CPUs, then the rest."""
+    acc = cl.device_type.GPU | cl.device_type.ACCELERATOR
+    first = [i for i, d in enumerate(devices) if d.type & acc]
+    cpu = [i for i, d in enumerate(devices) if i not in first and d.type & cl.device_type.CPU]
+    return first + cpu + [i for i in range(len(devices)) if i not in first and i not in cpu]
+
+
+def _checked(dev):
+    res = probe_device(dev)
+    if not res.ok:
+        hint = advice(res.reason)
+        raise BackendUnavailable(f"OpenCL device {dev.name.strip()!r} "
+                                 f"[{dev.platform.name.strip()}] fails the probe: {res.reason}"
+                                 + (f"; {hint}" if hint else ""))
+    return dev
+
+
+def _named(cl, devices, device):
     if isinstance(device, cl.Device):
         return device
     if isinstance(device, int) or (isinstance(device, str) and device.strip().isdigit()):
@@ -101,6 +279,31 @@ def pick_device(device=None):
                                  f"{_describe(devices)}")
     raise BackendUnavailable(f"OpenCL device must be an index, a name substring or a "
                              f"pyopencl.Device, got {device!r}")
+
+
+def pick_device(device=None, use_env: bool = True):
+    """Choose a device that passes the probe (see module docstring).
+
+    ``use_env=False`` ignores ``$DODGE_OPENCL_DEVICE`` (the automatic choice).
+    Raises BackendUnavailable with the choices, or with every device's
+    probe failure and :func:`advice` when none passes.
+    """
+    cl = import_cl()
+    devices = list_devices()
+    if device is None and use_env:
+        device = os.environ.get("DODGE_OPENCL_DEVICE") or None
+    if device is not None:
+        return _checked(_named(cl, devices, device))
+    why = []
+    for i in _order(cl, devices):
+        res = probe_device(devices[i])
+        if res.ok:
+            return devices[i]
+        why.append(f"{i}: {devices[i].name.strip()} [{devices[i].platform.name.strip()}]: "
+                   f"{res.reason}")
+    hints = sorted({advice(w) for w in why} - {""})
+    raise BackendUnavailable("OpenCL back end unavailable: no device passes the probe ("
+                             + "; ".join(why) + ")" + "".join(f"; {h}" for h in hints))
 
 
 class Runtime:
