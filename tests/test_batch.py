@@ -5,11 +5,14 @@ import numpy as np
 import pytest
 
 from dodge.attacks import AttackBatch
-from dodge.backends import available_backends
 from dodge.demo import random_queries
 from dodge.search.engine import Engine
 
-BACKENDS = [n for n in ("numpy", "numba", "opencl") if available_backends().get(n) == ""]
+from .backend_util import need_backend
+
+#: every back end; one that cannot run here skips in its test (fails under CI), never at
+#: collection
+BACKENDS = ["numpy", "numba", "opencl"]
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +26,7 @@ def test_batch_equals_single(boxing_graph, batch_queries, backend):
     states, balls = batch_queries
     n = 300 if backend != "numpy" else 60
     states, balls = states[:n], balls[:n]
+    need_backend(backend)
     eng = Engine(boxing_graph, backend=backend)
     out = eng.dodge_batch(states, AttackBatch.from_attacks(balls))
     assert out.n == n

@@ -19,23 +19,39 @@ from dodge.graph.distance import (
 )
 from dodge.graph.transitions import TransitionConfig, allowed_windows, find_transitions
 
+from .backend_util import unavailable
 from .naive import kovar_distance_slow, local_minima_slow, transitions_slow
 
 RTOL, ATOL = 1e-4, 1e-6  # RMS metres: relative, and absolute near zero
 
 
-def _usable(name):
-    try:
-        frame_distance(np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), K=1, backend=name)
-    except BackendUnavailable as exc:
-        return str(exc)
-    return None
+_WHY_NOT: dict = {}
 
 
-_WHY_NOT = {name: _usable(name) for name in sorted(BACKENDS)}
-#: every back end; "opencl" is marked and skips (with the reason) where no device exists
-BACKEND_NAMES = [pytest.param(n, marks=([pytest.mark.opencl] if n == "opencl" else []) + (
-    [pytest.mark.skip(reason=_WHY_NOT[n])] if _WHY_NOT[n] else [])) for n in sorted(BACKENDS)]
+def _why_not(name):
+    """Why back end ``name`` cannot run here (None: it can); tried once, inside a test."""
+    if name not in _WHY_NOT:
+        try:
+            frame_distance(np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), K=1, backend=name)
+            _WHY_NOT[name] = None
+        except BackendUnavailable as exc:
+            _WHY_NOT[name] = str(exc)
+    return _WHY_NOT[name]
+
+
+@pytest.fixture(autouse=True)
+def _backend_usable(request):
+    """Skips (fails under CI) a test whose ``backend`` parameter cannot run here."""
+    callspec = getattr(request.node, "callspec", None)
+    name = callspec.params.get("backend") if callspec is not None else None
+    if isinstance(name, str) and name in BACKENDS and _why_not(name):
+        unavailable(f"frame_distance back end {name} unavailable here: {_why_not(name)}")
+
+
+#: every back end; "opencl" is marked and, where it cannot run, skips with the reason
+#: (fails under CI) when the test starts, never at collection
+BACKEND_NAMES = [pytest.param(n, marks=[pytest.mark.opencl] if n == "opencl" else [])
+                 for n in sorted(BACKENDS)]
 
 
 def assert_close(got, want, rtol=RTOL, atol=ATOL):
@@ -352,7 +368,7 @@ def test_real_boxing_backends_and_slow_reference_agree(boxing):
     B = _boxing_positions(boxing / "box-2.bvh", 300)
     K = 20
     ref = frame_distance(A, B, K=K, backend="numpy")
-    for name in (n for n, why in _WHY_NOT.items() if why is None):
+    for name in (n for n in sorted(BACKENDS) if _why_not(n) is None):
         assert_close(frame_distance(A, B, K=K, backend=name), ref, rtol=1e-5)
     rng = np.random.default_rng(0)
     for i, j in zip(rng.integers(0, ref.shape[0], 3), rng.integers(0, ref.shape[1], 3)):

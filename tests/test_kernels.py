@@ -29,6 +29,7 @@ from dodge.engine.masks import (
     unpack_bits,
 )
 from dodge.errors import BackendUnavailable
+from tests.backend_util import need_backend
 from tests.tolerance import assert_same
 
 F32 = np.float32
@@ -54,12 +55,7 @@ def _id(p):
 @pytest.fixture(params=BACKENDS, ids=[_id(p) for p in BACKENDS])
 def backend(request):
     name, kw = request.param
-    try:
-        return get_backend(name, **kw)
-    except BackendUnavailable as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"in CI every back end must run: {exc}")
-        pytest.skip(f"back end {name} unavailable here: {exc}")
+    return need_backend(name, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -477,12 +473,7 @@ def test_validation_errors(ref):
 
 def opencl_or_skip():
     """A small-work-group OpenCL back end; skips without a device (fails under CI)."""
-    try:
-        return get_backend("opencl", work_group_size=4)
-    except BackendUnavailable as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"in CI the OpenCL back end must run: {exc}")
-        pytest.skip(f"no OpenCL device: {exc}")
+    return need_backend("opencl", work_group_size=4)
 
 
 def test_registry():
@@ -497,26 +488,27 @@ def test_registry():
         get_backend("opencl", device=99)
 
 
-def test_auto_falls_back_to_numba_with_one_warning(monkeypatch, caplog):
+def test_auto_falls_back_to_numba_without_a_warning(monkeypatch, caplog):
+    """No OpenCL device: numba, the intended CPU back end, is chosen quietly (issue 15)."""
     import dodge.backends as B
-    monkeypatch.setattr(B, "_opencl_device_exists", lambda: (False, "test: no device"))
-    monkeypatch.setattr(B, "_warned_fallback", False)
-    with caplog.at_level("WARNING", logger="dodge.backends"):
+    monkeypatch.delenv("DODGE_OPENCL_DEVICE", raising=False)
+    monkeypatch.setattr(B, "_opencl_auto_device", lambda: (None, "test: no device"))
+    with caplog.at_level("INFO", logger="dodge.backends"):
         assert get_backend("auto").name == "numba"
         assert get_backend("auto", work_group_size=4).name == "numba"
-    assert [r.getMessage() for r in caplog.records].count(
-        "dodge: no OpenCL device (test: no device); using the numba back end") == 1
+    assert not [r for r in caplog.records if r.levelno >= 30]
+    assert any("test: no device" in r.getMessage() for r in caplog.records)
 
 
 def test_auto_prefers_a_gpu_and_numba_on_a_cpu(monkeypatch):
     import dodge.backends as B
-    monkeypatch.setattr(B, "_opencl_device_exists", lambda: (True, ""))
     monkeypatch.delenv("DODGE_OPENCL_DEVICE", raising=False)
-    monkeypatch.setattr(B, "_opencl_gpu_exists", lambda: False)
+    monkeypatch.setattr(B, "_opencl_auto_device", lambda: (object(), ""))
+    monkeypatch.setattr(B, "_is_gpu", lambda dev: False)
     assert get_backend("auto").name == "numba"            # OpenCL on the CPU only: numba
     opencl_or_skip()
     assert get_backend("auto", device=0).name == "opencl"  # a named device is used
-    monkeypatch.setattr(B, "_opencl_gpu_exists", lambda: True)
+    monkeypatch.setattr(B, "_is_gpu", lambda dev: True)
     assert get_backend("auto").name == "opencl"            # a GPU is used
 
 

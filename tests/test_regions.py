@@ -4,12 +4,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dodge.backends import available_backends, get_backend
+from dodge.backends import get_backend
 from dodge.engine.body import BodyModel, body_spheres, sphere_layout
 from dodge.engine.masks import identity_placement, popcount
 from dodge.engine.regions import dodge_frame_range
 
-BACKENDS = [n for n in ("numpy", "numba", "opencl") if available_backends().get(n) == ""]
+from .backend_util import need_backend
+
+#: every back end; one that cannot run here skips in its test (fails under CI), never at
+#: collection
+BACKENDS = ["numpy", "numba", "opencl"]
 
 
 def test_spheres_cover_their_capsules(boxing_set):
@@ -93,5 +97,5 @@ def test_real_dodge_edges_rasterise_identically(boxing_graph, backend):
     pl = np.stack([np.cos(yaw), np.sin(yaw), rng.uniform(-0.3, 0.3, n),
                    rng.uniform(-0.3, 0.3, n)], -1).astype(np.float32)
     ref = get_backend("numpy").rasterise(sph, offs, pl, cfg)
-    got = get_backend(backend).rasterise(sph, offs, pl, cfg)
+    got = need_backend(backend).rasterise(sph, offs, pl, cfg)
     assert np.array_equal(ref, got)
