@@ -23,6 +23,7 @@ masks, are used in place, and large results are written in place).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +74,66 @@ class OpenCLTuning:
                              f"got {self.sphere_chunk!r}")
 
 
+#: body spheres per bounding block in pair_min_distance (consecutive spheres lie on one limb)
+SPHERE_BLOCK = 6
+
+
+def stop_f32(stop_below) -> np.float32:
+    """``stop_below`` as the kernel's float32 threshold, rounded *down* (``-inf``: none).
+
+    A pair the kernel stops (float32 distance < threshold <= stop_below) is
+    then always below ``stop_below`` for :func:`mark_stopped` as well.
+    """
+    if stop_below is None or np.isneginf(stop_below):
+        return np.float32(-np.inf)
+    f = np.float32(stop_below)
+    if np.isfinite(f) and float(f) > float(stop_below):
+        f = np.nextafter(f, np.float32(-np.inf))
+    return np.float32(f)
+
+
+def sphere_bounds(es: np.ndarray, blk: int) -> tuple:
+    """Bounding spheres of each frame's body spheres: whole body and blocks of ``blk``.
+
+    Parameters
+    ----------
+    es : (TF, B, 4) float32, metres, edge-local frame (x, y, z, r)
+
+    Returns
+    -------
+    fb : (TF, 4) float32
+        Centre (x, y, z) and radius of a sphere containing every body sphere of the frame.
+    bb : (TF, ceil(B / blk), 4) float32
+        The same for each block of ``blk`` consecutive body spheres.
+
+    Radii are padded (relative and absolute 1e-5 m, then rounded up to float32)
+    so that rounding never makes a bound too tight.  A body sphere interpolated
+    between two frames lies inside the interpolation of their bounds, which is
+    what ``kernels/distance.cl`` uses as a lower bound.
+    """
+    e = es.astype(np.float64)
+    TF, B = e.shape[:2]
+    nblk = max(1, -(-B // blk))
+
+    def bound(part):
+        c = part[..., :3].mean(axis=-2)
+        R = (np.linalg.norm(part[..., :3] - c[..., None, :], axis=-1) + part[..., 3]).max(-1)
+        out = np.empty(part.shape[:-2] + (4,), np.float32)
+        out[..., :3] = c
+        r = R * (1.0 + 1e-5) + 1e-5
+        r32 = r.astype(np.float32)
+        out[..., 3] = np.where(r32 < r, np.nextafter(r32, np.float32(np.inf)), r32)
+        return out
+
+    if B == 0:
+        return np.zeros((TF, 4), np.float32), np.zeros((TF, nblk, 4), np.float32)
+    fb = bound(e)
+    bb = np.empty((TF, nblk, 4), np.float32)
+    for i in range(nblk):
+        bb[:, i] = bound(e[:, i * blk:(i + 1) * blk])
+    return fb, bb
+
+
 def geometry(tab: MaskTables) -> np.ndarray:
     """The ``geom_t`` struct of ``tab`` (row groups of whole words, see common.h)."""
     grp_rows = 32 // math.gcd(tab.res, 32)
@@ -104,6 +165,8 @@ class OpenCLBackend:
             wg = 1 if self.rt.is_cpu else 64
         self.tuning = OpenCLTuning(int(wg), int(sphere_chunk), tuple(build_options))
         self.wg = self.tuning.work_group_size
+        self._lock = threading.Lock()
+        self._es_cache = None
         if self.wg > self.rt.device.max_work_group_size:
             raise ValueError(f"work_group_size={self.wg} exceeds the device's maximum "
                              f"{self.rt.device.max_work_group_size}")
@@ -166,6 +229,21 @@ class OpenCLBackend:
         return out
 
     # ------------------------------------------------------------------ pair_min_distance
+    def _body_buffers(self, es):
+        """Device buffers of ``es`` and its bounds (:func:`sphere_bounds`), kept while the
+        same array (the graph's) comes back, so they are built and uploaded once."""
+        key = (id(es), es.ctypes.data, es.shape)
+        with self._lock:
+            hit = self._es_cache
+            if hit is not None and hit[0] == key:
+                return hit[2]
+        fb, bb = sphere_bounds(es, SPHERE_BLOCK)
+        d = self.rt.to_device
+        bufs = (d(es), d(fb), d(bb), bb.shape[1], (es, fb, bb))
+        with self._lock:
+            self._es_cache = (key, es, bufs)  # holds es: its id stays unique while cached
+        return bufs
+
     def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
                           stop_below=None):
         P = len(pa)
@@ -177,10 +255,14 @@ class OpenCLBackend:
         if P == 0 or len(att) == 0 or B == 0:
             return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
         d = self.rt.to_device
+        d_es, d_fb, d_bb, nblk, _keep = self._body_buffers(es)
         outs = [(h, self.rt.out_buffer(h)) for h in (dmin, tmin, bidx, aidx)]
         L = self.cl.LocalMemory
-        args = (d(att), d(att_off), d(es), d(e_off), d(s_off), d(se), d(st0), d(sf0), d(srate),
-                d(sp), d(pa), np.int32(B), *(b for _, b in outs),
+        args = (d(att), d(att_off), d_es, d(e_off), d(s_off), d(se), d(st0), d(sf0), d(srate),
+                d(sp), d(pa), np.int32(B), d_fb, d_bb, np.int32(nblk), np.int32(SPHERE_BLOCK),
+                stop_f32(stop_below), *(b for _, b in outs),
                 L(4 * self.wg), L(4 * self.wg), L(4 * self.wg))
         self._run(self._kernel("distance.cl", "pair_min_distance"), P, args, outs)
-        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)   # exact, then the rule
+        # the kernel stops a pair at its first distance below stop_below (exact otherwise);
+        # the rule then reports every pair below it as such
+        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
