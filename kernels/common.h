@@ -18,13 +18,27 @@
  *
  * Exact runs: along a row the test (dx*dx + dz*dz) + d*d <= r*r is monotone
  * in |xc[ix] - cx| (each rounding is monotone), so the set pixels are one run
- * around the anchor column nearest cx.  Its ends come from a sqrt estimate
- * corrected with the exact test; the bits equal testing every pixel.
+ * around the anchor column nearest cx.  Its ends come from a fast estimate
+ * (native_sqrt, truncated) corrected with the exact test; the bits equal
+ * testing every pixel, whatever the estimate.
  */
 #ifndef DODGE_COMMON_H
 #define DODGE_COMMON_H
 
 #pragma OPENCL FP_CONTRACT OFF
+
+/* -DDODGE_WG1 (the host adds it when a work-group is one work-item, as on a
+ * CPU device): local barriers are no-ops and local counters plain adds, so
+ * the compiler keeps the work-item's state in registers across them. */
+#ifdef DODGE_WG1
+#define LBARRIER() ((void)0)
+#define LOCAL_ADD(p, v) (*(p) += (v))
+#define LOCAL_INC(p) ((*(p))++)
+#else
+#define LBARRIER() barrier(CLK_LOCAL_MEM_FENCE)
+#define LOCAL_ADD(p, v) atomic_add((p), (v))
+#define LOCAL_INC(p) atomic_inc(p)
+#endif
 
 /* Geometry shared by all kernels, passed by value (GEOM_DTYPE in opencl_be.py). */
 typedef struct {
@@ -67,21 +81,6 @@ static inline int anchor_col(__global const float *xc, float cx, geom_t g)
     return best;
 }
 
-/* Place a sphere (set frame -> mask frame): *sph = (cx, cy, cz, r*r),
- * *box = (anchor column, zlo, zhi, valid). */
-static inline void stage_sphere(float x, float y, float z, float r, int valid, float4 pl,
-                                __global const float *xc, geom_t g,
-                                __local float4 *sph, __local int4 *box)
-{
-    float cx = (pl.x * x + pl.y * z) + pl.z;
-    float cz = ((-pl.y) * x + pl.x * z) + pl.w;
-    int2 xr = cand_range(cx, r, g);
-    int2 zr = cand_range(cz, r, g);
-    valid = valid && xr.x <= xr.y && zr.x <= zr.y;
-    *sph = (float4)(cx, y, cz, r * r);
-    *box = (int4)(valid ? anchor_col(xc, cx, g) : 0, zr.x, zr.y, valid);
-}
-
 /* d*d for height cy and slab [ylo, yhi]. */
 static inline float slab_dd(float cy, float ylo, float yhi)
 {
@@ -89,15 +88,48 @@ static inline float slab_dd(float cy, float ylo, float yhi)
     return d * d;
 }
 
-/* Row range [lo, hi] reachable in slab [ylo, yhi] by n staged spheres (lo > hi: none). */
-static inline int2 staged_rows(__local const float4 *sph, __local const int4 *box, int n,
-                               float ylo, float yhi)
+/* Stage a sphere (set frame -> mask frame) when it reaches the window and a slab:
+ * appends *sph = (cx, cy, cz, r*r) and *box = (anchor column, zlo, zhi,
+ * first slab | last slab << 16) at slot LOCAL_INC(n_st).  The slabs a sphere
+ * reaches (slab_dd <= r*r) are consecutive; the order of the staged spheres
+ * does not matter (their bits are OR-ed). */
+static inline void stage_sphere(float x, float y, float z, float r, float4 pl,
+                                __global const float *xc, __global const float *yb, geom_t g,
+                                __local float4 *sph, __local int4 *box, __local int *n_st)
+{
+    float cx = (pl.x * x + pl.y * z) + pl.z;
+    float cz = ((-pl.y) * x + pl.x * z) + pl.w;
+    int2 xr = cand_range(cx, r, g);
+    int2 zr = cand_range(cz, r, g);
+    if (xr.x > xr.y || zr.x > zr.y)
+        return;
+    const float rr = r * r;
+    int s0 = -1, s1 = -1;
+    for (int s = 0; s < g.n_slabs; ++s) {
+        if (slab_dd(y, yb[s], yb[s + 1]) <= rr) {
+            s0 = (s0 < 0) ? s : s0;
+            s1 = s;
+        }
+    }
+    if (s0 < 0)
+        return;
+    const int slot = LOCAL_INC(n_st);
+    sph[slot] = (float4)(cx, y, cz, rr);
+    box[slot] = (int4)(anchor_col(xc, cx, g), zr.x, zr.y, s0 | (s1 << 16));
+}
+
+static inline int reaches(int4 bx, int s)
+{
+    return s >= (bx.w & 0xffff) && s <= (bx.w >> 16);
+}
+
+/* Row range [lo, hi] reachable in slab s by n staged spheres (lo > hi: none). */
+static inline int2 staged_rows(__local const int4 *box, int n, int s)
 {
     int lo = NO_ROW, hi = -1;
     for (int j = 0; j < n; ++j) {
         int4 bx = box[j];
-        float4 sp = sph[j];
-        if (bx.w && slab_dd(sp.y, ylo, yhi) <= sp.w) {
+        if (reaches(bx, s)) {
             lo = min(lo, bx.y);
             hi = max(hi, bx.z);
         }
@@ -126,18 +158,18 @@ static inline void fill_bits(__local uint *mask, int b0, int b1)
     }
 }
 
-/* OR n staged spheres into slab [ylo, yhi] of the local image, own row groups only. */
+/* OR n staged spheres into slab s = [ylo, yhi] of the local image, own row groups only. */
 static inline void raster_staged(__local uint *mask, __local const float4 *sph,
                                  __local const int4 *box, int n,
                                  __global const float *xc, __global const float *zc,
-                                 float ylo, float yhi, geom_t g, int lid, int wg)
+                                 int s, float ylo, float yhi, geom_t g, int lid, int wg)
 {
     for (int j = 0; j < n; ++j) {
         int4 bx = box[j];
+        if (!reaches(bx, s))
+            continue;
         float4 sp = sph[j];
         float dd = slab_dd(sp.y, ylo, yhi);
-        if (!bx.w || dd > sp.w)
-            continue;
         const int m = bx.x;
         const float dm = xc[m] - sp.x, dm2 = dm * dm;
         int g_lo = bx.y / g.grp_rows, g_hi = bx.z / g.grp_rows;
@@ -150,8 +182,10 @@ static inline void raster_staged(__local uint *mask, __local const float4 *sph,
                 float dz2 = dz * dz;
                 if (!((dm2 + dz2) + dd <= sp.w))  /* the anchor pixel: the row's best chance */
                     continue;
-                float hw = sqrt(fmax(sp.w - dd - dz2, 0.0f));
-                int L = (int)clamp(ceil((sp.x - hw) * g.inv_pixel + g.offset), 0.0f, (float)m);
+                /* the run's ends, estimated (native_sqrt, truncation: any start in
+                 * [0, m] / [m, res-1] is corrected by the exact test below) */
+                float hw = native_sqrt(fmax(sp.w - dd - dz2, 0.0f));
+                int L = (int)fmin(fmax((sp.x - hw) * g.inv_pixel + g.offset, 0.0f), (float)m);
                 if (hit_px(xc, L, sp.x, dz2, dd, sp.w)) {
                     while (L > 0 && hit_px(xc, L - 1, sp.x, dz2, dd, sp.w))
                         --L;
@@ -159,8 +193,8 @@ static inline void raster_staged(__local uint *mask, __local const float4 *sph,
                     while (!hit_px(xc, L, sp.x, dz2, dd, sp.w))
                         ++L;
                 }
-                int R = (int)clamp(floor((sp.x + hw) * g.inv_pixel + g.offset), (float)m,
-                                   (float)(g.res - 1));
+                int R = (int)fmin(fmax((sp.x + hw) * g.inv_pixel + g.offset, (float)m),
+                                  (float)(g.res - 1));
                 if (hit_px(xc, R, sp.x, dz2, dd, sp.w)) {
                     while (R < g.res - 1 && hit_px(xc, R + 1, sp.x, dz2, dd, sp.w))
                         ++R;

@@ -111,7 +111,7 @@ static inline void reduce(__local float *red_d, __local int *red_k, __local int 
     red_d[lid] = d;
     red_k[lid] = k;
     red_b[lid] = b;
-    barrier(CLK_LOCAL_MEM_FENCE);
+    LBARRIER();
     for (int step = 1; step < wg; step <<= 1) {
         if ((lid % (2 * step)) == 0 && lid + step < wg) {
             const int o = lid + step;
@@ -121,7 +121,7 @@ static inline void reduce(__local float *red_d, __local int *red_k, __local int 
                 red_b[lid] = red_b[o];
             }
         }
-        barrier(CLK_LOCAL_MEM_FENCE);
+        LBARRIER();
     }
 }
 
@@ -170,7 +170,7 @@ __kernel void pair_min_distance(__global const float *att,         /* (NA, 5) x 
     }
     reduce(red_d, red_k, red_b, lbest, lk, 0, lid, wg);
     const int kstar = red_k[0];
-    barrier(CLK_LOCAL_MEM_FENCE);
+    LBARRIER();
     if (kstar == NONE_IDX || B == 0) {        /* an empty attack (or no body) */
         if (lid == 0) {
             out_d[p] = INFINITY;
@@ -203,7 +203,7 @@ __kernel void pair_min_distance(__global const float *att,         /* (NA, 5) x 
     best = red_d[0];
     bk = red_k[0];
     bbest = red_b[0];
-    barrier(CLK_LOCAL_MEM_FENCE);
+    LBARRIER();
 
     /* phase 3: the other spheres that can still reach the best (unless stopped) */
     if (!(best < stop)) {

@@ -25,6 +25,8 @@ __kernel void pair_overlap(__global const float *att,          /* (NA, 5) x y z 
                            __global const float *yb,
                            const geom_t g,
                            const int chunk,
+                           const int n_pairs,                  /* P */
+                           const int ppg,                      /* pairs per work-group */
                            __global int *out_body,             /* (P, n_slabs) */
                            __global int *out_avoid,
                            __global int *out_attack,
@@ -33,62 +35,70 @@ __kernel void pair_overlap(__global const float *att,          /* (NA, 5) x y z 
                            __local int4 *st_box,               /* (chunk,) */
                            __local int *cnt)                   /* (3 * n_slabs,) */
 {
-    const int pair = get_group_id(0);
     const int lid = get_local_id(0), wg = get_local_size(0);
-    const float4 pl = pair_place[pair];
-    const float2 win = pair_window[pair];
-    const int a = pair_attack[pair];
-    const int b0 = att_offsets[a], b1 = att_offsets[a + 1];
-    const int nch = (b1 - b0 + chunk - 1) / chunk;
-    const size_t mbase = (size_t)pair_mask[pair] * g.n_slabs * g.words;
+    const int first_pair = get_group_id(0) * ppg;
+    const int last_pair = min(n_pairs, first_pair + ppg);
+    __local int n_st;                   /* spheres staged (in the window, reaching it) */
+    for (int pair = first_pair; pair < last_pair; ++pair) {
+        LBARRIER();   /* the previous pair's counts have been read */
+        const float4 pl = pair_place[pair];
+        const float2 win = pair_window[pair];
+        const int a = pair_attack[pair];
+        const int b0 = att_offsets[a], b1 = att_offsets[a + 1];
+        const int nch = (b1 - b0 + chunk - 1) / chunk;
+        const size_t mbase = (size_t)pair_mask[pair] * g.n_slabs * g.words;
 
-    for (int i = lid; i < 3 * g.n_slabs; i += wg)
-        cnt[i] = 0;
-    for (int s = 0; s < g.n_slabs; ++s) {
-        const float ylo = yb[s], yhi = yb[s + 1];
-        int r0 = NO_ROW, r1 = -1;
-        for (int c = 0; c < nch; ++c) {
-            const int c0 = b0 + c * chunk, n = min(chunk, b1 - c0);
-            if (s == 0 || nch > 1) {
-                barrier(CLK_LOCAL_MEM_FENCE);
-                for (int j = lid; j < n; j += wg) {
-                    __global const float *q = att + (size_t)(c0 + j) * 5;
-                    const int in_win = q[4] >= win.x && q[4] <= win.y;
-                    stage_sphere(q[0], q[1], q[2], q[3], in_win, pl, xc, g, &st_sph[j],
-                                 &st_box[j]);
+        for (int i = lid; i < 3 * g.n_slabs; i += wg)
+            cnt[i] = 0;
+        for (int s = 0; s < g.n_slabs; ++s) {
+            const float ylo = yb[s], yhi = yb[s + 1];
+            int r0 = NO_ROW, r1 = -1;
+            for (int c = 0; c < nch; ++c) {
+                const int c0 = b0 + c * chunk, n = min(chunk, b1 - c0);
+                if (s == 0 || nch > 1) {
+                    LBARRIER();
+                    if (lid == 0)
+                        n_st = 0;
+                    LBARRIER();
+                    for (int j = lid; j < n; j += wg) {
+                        __global const float *q = att + (size_t)(c0 + j) * 5;
+                        if (q[4] >= win.x && q[4] <= win.y)
+                            stage_sphere(q[0], q[1], q[2], q[3], pl, xc, yb, g, st_sph, st_box,
+                                         &n_st);
+                    }
+                    LBARRIER();
                 }
-                barrier(CLK_LOCAL_MEM_FENCE);
+                grow_range(mask, staged_rows(st_box, n_st, s), &r0, &r1, g, lid, wg);
+                raster_staged(mask, st_sph, st_box, n_st, xc, zc, s, ylo, yhi, g, lid, wg);
             }
-            grow_range(mask, staged_rows(st_sph, st_box, n, ylo, yhi), &r0, &r1, g, lid, wg);
-            raster_staged(mask, st_sph, st_box, n, xc, zc, ylo, yhi, g, lid, wg);
-        }
-        if (r0 > r1)
-            continue;
-        __global const uint *bm = body + mbase + (size_t)s * g.words;
-        __global const uint *vm = avoid + mbase + (size_t)s * g.words;
-        int nb = 0, nv = 0, na = 0;
-        int first = r0 + (((lid - r0) % wg) + wg) % wg;
-        for (int gr = first; gr <= r1; gr += wg) {
-            for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w) {
-                uint m = mask[w];
-                if (m) {
-                    na += popcount(m);
-                    nb += popcount(m & bm[w]);
-                    nv += popcount(m & vm[w]);
+            if (r0 > r1)
+                continue;
+            __global const uint *bm = body + mbase + (size_t)s * g.words;
+            __global const uint *vm = avoid + mbase + (size_t)s * g.words;
+            int nb = 0, nv = 0, na = 0;
+            int first = r0 + (((lid - r0) % wg) + wg) % wg;
+            for (int gr = first; gr <= r1; gr += wg) {
+                for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w) {
+                    uint m = mask[w];
+                    if (m) {
+                        na += popcount(m);
+                        nb += popcount(m & bm[w]);
+                        nv += popcount(m & vm[w]);
+                    }
                 }
             }
+            if (na) {
+                LOCAL_ADD(&cnt[3 * s], nb);
+                LOCAL_ADD(&cnt[3 * s + 1], nv);
+                LOCAL_ADD(&cnt[3 * s + 2], na);
+            }
         }
-        if (na) {
-            atomic_add(&cnt[3 * s], nb);
-            atomic_add(&cnt[3 * s + 1], nv);
-            atomic_add(&cnt[3 * s + 2], na);
+        LBARRIER();
+        for (int s = lid; s < g.n_slabs; s += wg) {
+            const int o = pair * g.n_slabs + s;
+            out_body[o] = cnt[3 * s];
+            out_avoid[o] = cnt[3 * s + 1];
+            out_attack[o] = cnt[3 * s + 2];
         }
-    }
-    barrier(CLK_LOCAL_MEM_FENCE);
-    for (int s = lid; s < g.n_slabs; s += wg) {
-        const int o = pair * g.n_slabs + s;
-        out_body[o] = cnt[3 * s];
-        out_avoid[o] = cnt[3 * s + 1];
-        out_attack[o] = cnt[3 * s + 2];
     }
 }

@@ -28,6 +28,7 @@ __kernel void rasterise(__global const float4 *spheres,   /* (N, 4) x y z r, set
     const int b0 = set_offsets[set], b1 = set_offsets[set + 1];
     const int nch = (b1 - b0 + chunk - 1) / chunk;
     const int ngrp = g.res / g.grp_rows;
+    __local int n_st;                   /* spheres staged (those that reach the window) */
 
     for (int s = 0; s < g.n_slabs; ++s) {
         const float ylo = yb[s], yhi = yb[s + 1];
@@ -35,15 +36,18 @@ __kernel void rasterise(__global const float4 *spheres,   /* (N, 4) x y z r, set
         for (int c = 0; c < nch; ++c) {
             const int c0 = b0 + c * chunk, n = min(chunk, b1 - c0);
             if (s == 0 || nch > 1) {
-                barrier(CLK_LOCAL_MEM_FENCE);
+                LBARRIER();
+                if (lid == 0)
+                    n_st = 0;
+                LBARRIER();
                 for (int j = lid; j < n; j += wg) {
                     float4 q = spheres[c0 + j];
-                    stage_sphere(q.x, q.y, q.z, q.w, 1, pl, xc, g, &st_sph[j], &st_box[j]);
+                    stage_sphere(q.x, q.y, q.z, q.w, pl, xc, yb, g, st_sph, st_box, &n_st);
                 }
-                barrier(CLK_LOCAL_MEM_FENCE);
+                LBARRIER();
             }
-            grow_range(mask, staged_rows(st_sph, st_box, n, ylo, yhi), &r0, &r1, g, lid, wg);
-            raster_staged(mask, st_sph, st_box, n, xc, zc, ylo, yhi, g, lid, wg);
+            grow_range(mask, staged_rows(st_box, n_st, s), &r0, &r1, g, lid, wg);
+            raster_staged(mask, st_sph, st_box, n_st, xc, zc, s, ylo, yhi, g, lid, wg);
         }
         __global uint *o = out + ((size_t)set * g.n_slabs + s) * g.words;
         for (int gr = lid; gr < ngrp; gr += wg) {

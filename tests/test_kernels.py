@@ -3,8 +3,9 @@
 Bitsets and counts must be identical, distances within 1e-5 m
 (tests/tolerance.py).  The reference itself is checked on hand-counted cases
 and against a literal per-pixel loop.  OpenCL runs with tiny work-groups and
-sphere chunks so small inputs cross work-item and chunk boundaries; it skips
-with the reason when no device exists, except under ``CI`` (then it fails).
+sphere chunks (and a few pairs per work-group) so small inputs cross
+work-item, chunk and group boundaries; it skips with the probe's reason when
+no device passes, except under ``CI`` (then it fails).
 """
 from __future__ import annotations
 
@@ -36,9 +37,9 @@ F32 = np.float32
 BACKENDS = [
     ("numpy", {}),
     ("numba", {}),
-    ("opencl", {"work_group_size": 4, "sphere_chunk": 3}),
+    ("opencl", {"work_group_size": 4, "sphere_chunk": 3, "pairs_per_group": 3}),
     ("opencl", {"work_group_size": 8}),
-    ("opencl", {"work_group_size": 1}),
+    ("opencl", {"work_group_size": 1, "pairs_per_group": 5}),
 ]
 CFGS = {
     "default": MaskConfig(),

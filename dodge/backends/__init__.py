@@ -400,7 +400,7 @@ def get_backend(name: str = "auto", **options) -> Backend:
     **options
         OpenCL only: ``device`` (name substring or index; default
         ``$DODGE_OPENCL_DEVICE``, else the first GPU, else the first CPU),
-        ``work_group_size`` (int), ``sphere_chunk`` (int).
+        ``work_group_size`` (int), ``sphere_chunk`` (int), ``pairs_per_group`` (int).
 
     Raises
     ------
@@ -427,7 +427,8 @@ def get_backend(name: str = "auto", **options) -> Backend:
                          why or "OpenCL only on the CPU, where numba is faster")
                 key_name = "numba"
                 options = {k: v for k, v in options.items()
-                           if k not in ("device", "work_group_size", "sphere_chunk")}
+                           if k not in ("device", "work_group_size", "sphere_chunk",
+                                        "pairs_per_group")}
     if key_name not in BACKENDS:
         raise ValueError(f"get_backend: unknown back end {name!r}; choose from "
                          f"{['auto', *BACKENDS]}")

@@ -59,20 +59,32 @@ class OpenCLTuning:
         Spheres staged in local memory at a time (rasterise, pair_overlap).
     build_options : tuple of str
         Extra compiler options (``-I kernel_dir()`` is always added).
+    pairs_per_group : int or None
+        Pairs one work-group of ``pair_overlap`` walks in turn; ``None``:
+        :data:`PAIRS_PER_GROUP_CPU` on a CPU device (PoCL's cost per
+        work-group is then paid once per few pairs), 1 on others (a GPU
+        wants many groups).
     """
 
     work_group_size: int | None = None
     sphere_chunk: int = 64
     build_options: tuple = ()
+    pairs_per_group: int | None = None
 
     def __post_init__(self):
         wg = self.work_group_size
         if wg is not None and (not isinstance(wg, (int, np.integer)) or wg < 1):
             raise ValueError(f"OpenCLTuning.work_group_size must be a positive int, got {wg!r}")
+        ppg = self.pairs_per_group
+        if ppg is not None and (not isinstance(ppg, (int, np.integer)) or ppg < 1):
+            raise ValueError(f"OpenCLTuning.pairs_per_group must be a positive int, got {ppg!r}")
         if not isinstance(self.sphere_chunk, (int, np.integer)) or self.sphere_chunk < 1:
             raise ValueError(f"OpenCLTuning.sphere_chunk must be a positive int, "
                              f"got {self.sphere_chunk!r}")
 
+
+#: pairs per work-group of pair_overlap on a CPU device (see OpenCLTuning)
+PAIRS_PER_GROUP_CPU = 16
 
 #: body spheres per bounding block in pair_min_distance (consecutive spheres lie on one limb)
 SPHERE_BLOCK = 6
@@ -151,20 +163,26 @@ class OpenCLBackend:
     ----------
     device : int, str, pyopencl.Device or None
         See :func:`dodge.backends._opencl_runtime.pick_device`.
-    work_group_size, sphere_chunk, build_options
+    work_group_size, sphere_chunk, build_options, pairs_per_group
         See :class:`OpenCLTuning`.
     """
 
     name = "opencl"
 
-    def __init__(self, device=None, work_group_size=None, sphere_chunk=64, build_options=()):
+    def __init__(self, device=None, work_group_size=None, sphere_chunk=64, build_options=(),
+                 pairs_per_group=None):
         self.rt = R.Runtime(R.pick_device(device))
         self.cl = self.rt.cl
         wg = work_group_size
         if wg is None:
             wg = 1 if self.rt.is_cpu else 64
-        self.tuning = OpenCLTuning(int(wg), int(sphere_chunk), tuple(build_options))
+        ppg = pairs_per_group
+        if ppg is None:
+            ppg = PAIRS_PER_GROUP_CPU if self.rt.is_cpu else 1
+        self.tuning = OpenCLTuning(int(wg), int(sphere_chunk), tuple(build_options), int(ppg))
         self.wg = self.tuning.work_group_size
+        self._options = self.tuning.build_options + (("-DDODGE_WG1",) if self.wg == 1 else ())
+        self.ppg = self.tuning.pairs_per_group
         self._lock = threading.Lock()
         self._es_cache = None
         if self.wg > self.rt.device.max_work_group_size:
@@ -176,11 +194,11 @@ class OpenCLBackend:
 
     def build_all(self, extra_options=()):
         """Build every program now (e.g. with ``("-Werror",)``); returns the programs."""
-        opts = self.tuning.build_options + tuple(extra_options)
+        opts = self._options + tuple(extra_options)
         return {name: self.rt.build(name, opts) for name in PROGRAMS}
 
     def _kernel(self, prog, name):
-        return self.rt.kernel(prog, name, self.tuning.build_options)
+        return self.rt.kernel(prog, name, self._options)
 
     def _run(self, knl, n_groups, args, outs):
         q = self.rt.queue()
@@ -221,11 +239,12 @@ class OpenCLBackend:
         obs = [self.rt.out_buffer(out[k]) for k in ("body", "avoid", "attack")]
         ch = self.tuning.sphere_chunk
         L = self.cl.LocalMemory
+        ppg = self.ppg
         args = (d(att), d(att_off), d(body), d(avoid), d(pa), d(pm), d(pp), d(pw), xc, zc, yb,
-                g, np.int32(ch), *obs, L(4 * tab.words), L(16 * ch), L(16 * ch),
-                L(12 * tab.n_slabs))
+                g, np.int32(ch), np.int32(P), np.int32(ppg), *obs, L(4 * tab.words),
+                L(16 * ch), L(16 * ch), L(12 * tab.n_slabs))
         outs = [(out[k], b) for k, b in zip(("body", "avoid", "attack"), obs)]
-        self._run(self._kernel("overlap.cl", "pair_overlap"), P, args, outs)
+        self._run(self._kernel("overlap.cl", "pair_overlap"), -(-P // ppg), args, outs)
         return out
 
     # ------------------------------------------------------------------ pair_min_distance
