@@ -102,6 +102,8 @@ def cmd_bench(args) -> int:
         from .bench.build import main as m
     elif args.what == "table1":
         from .bench.table1 import main as m
+    elif args.what == "gpu":
+        from .bench.gpu import main as m
     else:
         from .bench.batch import main as m
     return int(m(args.rest) or 0)
@@ -121,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--backend", default="numba", help="distance back end")
     pb.set_defaults(func=cmd_build)
     pbe = sub.add_parser("bench", help="benchmarks (ratios between back ends, one run)")
-    pbe.add_argument("what", choices=("kernels", "build", "table1", "batch"))
+    pbe.add_argument("what", choices=("kernels", "build", "table1", "batch", "gpu"))
     pbe.add_argument("rest", nargs=argparse.REMAINDER)
     pbe.set_defaults(func=cmd_bench)
     # subcommands that live in their own modules (each exposes add_parser(sub))

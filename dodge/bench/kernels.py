@@ -150,8 +150,10 @@ def _touched_words(inputs, n=500):
     return float((m != 0).sum()) / max(n, 1)
 
 
-def _time(fn, repeat):
-    fn()  # warm-up: compile / build / first-touch
+def _time(fn, repeat, warm=True):
+    """Best seconds of ``repeat`` calls of ``fn`` (after one warm-up call when ``warm``)."""
+    if warm:
+        fn()  # warm-up: compile / build / first-touch
     best = np.inf
     for _ in range(repeat):
         t = time.perf_counter()
@@ -176,21 +178,30 @@ def run_kernel_bench(n_pairs=10000, backends=("numpy", "numba", "opencl"), repea
     kernels = kernels or ("rasterise", "pair_overlap", "pair_min_distance")
     probe = bandwidth_probe()
     touched = _touched_words(inputs) if "pair_overlap" in kernels else 0.0
-    rows, numpy_rate = [], {}
+    rows, numpy_rate, bes = [], {}, []
     for name in backends:
         try:
             opts = (opencl_options or {}) if name == "opencl" else {}
-            be = get_backend(name, **opts)
+            bes.append((name, get_backend(name, **opts)))
         except BackendUnavailable as exc:
             rows.append({"kernel": "*", "backend": name, "error": str(exc)})
-            continue
-        for k in kernels:
+    for k in kernels:
+        calls = []
+        for name, be in bes:
             n = min(n_pairs, numpy_pairs) if name == "numpy" else n_pairs
             args = _subset(k, inputs[k], n)
             fn = getattr(be, k)
             extra = () if k == "pair_min_distance" else (cfg,)
-            call = (lambda fn=fn, a=args + extra: fn(*a))
-            sec = _time(call, 1 if name == "numpy" else repeat)
+            calls.append((name, be, n, lambda fn=fn, a=args + extra: fn(*a)))
+        # the back ends take turns (warm-up, then repeat rounds of one call each), so a
+        # change of the machine's load during the run hits every back end alike
+        best = {name: _time(call, 0) for name, _, _, call in calls}
+        for _ in range(repeat):
+            for name, _, _, call in calls:
+                if name != "numpy" or best[name] == np.inf:
+                    best[name] = min(best[name], _time(call, 1, warm=False))
+        for name, be, n, _ in calls:
+            sec = best[name]
             row = {"kernel": k, "backend": name, "device": be.describe(), "pairs": n,
                    "seconds": sec, "pairs_per_s": n / sec}
             if name == "numpy":
@@ -223,7 +234,12 @@ def format_table(rows) -> str:
                      f" {r['probe_bytes_per_s'] / 1e9:>10.2f} {r['frac_probe']:>10.0%}")
         out.append(line)
     devices = sorted({f"{r['backend']}: {r['device']}" for r in rows if "device" in r})
-    return "\n".join(out + [""] + devices)
+    rate = {(r["kernel"], r["backend"]): r["pairs_per_s"] for r in rows if "error" not in r}
+    ratios = [f"{k} {rate[k, 'opencl'] / rate[k, 'numba']:.2f}x"
+              for k in dict.fromkeys(r["kernel"] for r in rows if "error" not in r)
+              if (k, "opencl") in rate and (k, "numba") in rate]
+    tail = ["opencl / numba (same run, turns taken): " + ", ".join(ratios)] if ratios else []
+    return "\n".join(out + [""] + devices + tail)
 
 
 def main(argv=None) -> int:
