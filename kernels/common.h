@@ -164,6 +164,8 @@ static inline void raster_staged(__local uint *mask, __local const float4 *sph,
                                  __global const float *xc, __global const float *zc,
                                  int s, float ylo, float yhi, geom_t g, int lid, int wg)
 {
+    const int res = g.res;
+    const float inv_pixel = g.inv_pixel, offset = g.offset;
     for (int j = 0; j < n; ++j) {
         int4 bx = box[j];
         if (!reaches(bx, s))
@@ -172,11 +174,16 @@ static inline void raster_staged(__local uint *mask, __local const float4 *sph,
         float dd = slab_dd(sp.y, ylo, yhi);
         const int m = bx.x;
         const float dm = xc[m] - sp.x, dm2 = dm * dm;
+#ifdef DODGE_WG1
+        {
+            const int iz0 = bx.y, iz1 = bx.z;   /* one work-item owns every row */
+#else
         int g_lo = bx.y / g.grp_rows, g_hi = bx.z / g.grp_rows;
         int first = g_lo + (((lid - g_lo) % wg) + wg) % wg;
         for (int gr = first; gr <= g_hi; gr += wg) {
             int iz0 = max(gr * g.grp_rows, bx.y);
             int iz1 = min(gr * g.grp_rows + g.grp_rows - 1, bx.z);
+#endif
             for (int iz = iz0; iz <= iz1; ++iz) {
                 float dz = zc[iz] - sp.z;
                 float dz2 = dz * dz;
@@ -185,7 +192,7 @@ static inline void raster_staged(__local uint *mask, __local const float4 *sph,
                 /* the run's ends, estimated (native_sqrt, truncation: any start in
                  * [0, m] / [m, res-1] is corrected by the exact test below) */
                 float hw = native_sqrt(fmax(sp.w - dd - dz2, 0.0f));
-                int L = (int)fmin(fmax((sp.x - hw) * g.inv_pixel + g.offset, 0.0f), (float)m);
+                int L = (int)fmin(fmax((sp.x - hw) * inv_pixel + offset, 0.0f), (float)m);
                 if (hit_px(xc, L, sp.x, dz2, dd, sp.w)) {
                     while (L > 0 && hit_px(xc, L - 1, sp.x, dz2, dd, sp.w))
                         --L;
@@ -193,16 +200,16 @@ static inline void raster_staged(__local uint *mask, __local const float4 *sph,
                     while (!hit_px(xc, L, sp.x, dz2, dd, sp.w))
                         ++L;
                 }
-                int R = (int)fmin(fmax((sp.x + hw) * g.inv_pixel + g.offset, (float)m),
-                                  (float)(g.res - 1));
+                int R = (int)fmin(fmax((sp.x + hw) * inv_pixel + offset, (float)m),
+                                  (float)(res - 1));
                 if (hit_px(xc, R, sp.x, dz2, dd, sp.w)) {
-                    while (R < g.res - 1 && hit_px(xc, R + 1, sp.x, dz2, dd, sp.w))
+                    while (R < res - 1 && hit_px(xc, R + 1, sp.x, dz2, dd, sp.w))
                         ++R;
                 } else {
                     while (!hit_px(xc, R, sp.x, dz2, dd, sp.w))
                         --R;
                 }
-                fill_bits(mask, iz * g.res + L, iz * g.res + R);
+                fill_bits(mask, iz * res + L, iz * res + R);
             }
         }
     }
