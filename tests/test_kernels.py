@@ -571,3 +571,27 @@ def test_opencl_build_failure_carries_the_log(tmp_path, monkeypatch):
     with pytest.raises(KernelBuildError, match="broken.cl") as info:
         be.impl.rt.build("broken.cl")
     assert "nope" in info.value.log
+
+
+def test_opencl_keeps_large_arrays_on_the_device(ref):
+    """The graph's large arrays are uploaded once and reused; another array is not mixed up."""
+    be = opencl_or_skip()
+    rt = be.impl.rt
+    cfg = MaskConfig()
+    att, att_off, body, avoid, pa, pm, pp, pw = overlap_inputs(4, cfg, P=30, M=4)
+    big_b = np.ascontiguousarray(np.tile(body, (40, 1, 1)))    # 160 masks: 2.3 MB
+    big_v = np.ascontiguousarray(np.tile(avoid, (40, 1, 1)))
+    assert big_b.nbytes >= rt.KEEP_MIN_BYTES
+    args = (att, att_off, big_b, big_v, pa, pm + 4 * 17, pp, pw)
+    want = ref.pair_overlap(*args, cfg)
+    for _ in range(2):
+        got = be.pair_overlap(*args, cfg)
+        for k in want:
+            assert_same(got[k], want[k], f"kept {k}")
+    kept = [v[0] for v in rt._kept.values()]
+    assert any(a is big_b for a in kept) and any(a is big_v for a in kept)
+    other = np.ascontiguousarray(big_v[::-1])                  # new content, new array
+    args2 = (att, att_off, other, big_v, pa, pm, pp, pw)
+    want2, got2 = ref.pair_overlap(*args2, cfg), be.pair_overlap(*args2, cfg)
+    for k in want2:
+        assert_same(got2[k], want2[k], f"fresh {k}")

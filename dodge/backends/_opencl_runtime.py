@@ -325,6 +325,7 @@ class Runtime:
         self._programs: dict = {}
         self._lock = threading.Lock()
         self._local = threading.local()
+        self._kept: dict = {}      # key -> (array, buffer), most recently used last
 
     @property
     def is_cpu(self) -> bool:
@@ -392,6 +393,33 @@ class Runtime:
             return self.cl.Buffer(self.ctx, mf.READ_ONLY, 4)
         how = mf.USE_HOST_PTR if self.is_cpu and a.nbytes >= (1 << 16) else mf.COPY_HOST_PTR
         return self.cl.Buffer(self.ctx, mf.READ_ONLY | how, hostbuf=a)
+
+    #: arrays at least this large are kept on the device by :meth:`kept`
+    KEEP_MIN_BYTES = 1 << 20
+    #: how many such arrays are kept (the graph's masks and body spheres)
+    KEEP_MAX = 8
+
+    def kept(self, arr, always: bool = False):
+        """Read-only buffer of a large array that comes back call after call (the graph's
+        masks, body spheres): uploaded once and reused while the same array object
+        (same memory, shape and dtype) is passed again; on a CPU device it is used in
+        place.  The array must not change while it is kept (dodge never changes a
+        graph's arrays while an engine uses them); small arrays go to :meth:`to_device`
+        unless ``always``.
+        """
+        import numpy as np
+        a = np.ascontiguousarray(arr)
+        if a.nbytes < self.KEEP_MIN_BYTES and not always:
+            return self.to_device(a)
+        key = (id(a), a.ctypes.data, a.shape, a.dtype.str)
+        with self._lock:
+            hit = self._kept.pop(key, None)
+            if hit is None:
+                hit = (a, self.to_device(a))   # holding a keeps its id unique while kept
+            self._kept[key] = hit
+            while len(self._kept) > self.KEEP_MAX:
+                self._kept.pop(next(iter(self._kept)))
+            return hit[1]
 
     def out_buffer(self, host):
         """Write-only buffer for the C-contiguous result array ``host``.

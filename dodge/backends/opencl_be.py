@@ -240,7 +240,8 @@ class OpenCLBackend:
         ch = self.tuning.sphere_chunk
         L = self.cl.LocalMemory
         ppg = self.ppg
-        args = (d(att), d(att_off), d(body), d(avoid), d(pa), d(pm), d(pp), d(pw), xc, zc, yb,
+        k = self.rt.kept
+        args = (d(att), d(att_off), k(body), k(avoid), d(pa), d(pm), d(pp), d(pw), xc, zc, yb,
                 g, np.int32(ch), np.int32(P), np.int32(ppg), *obs, L(4 * tab.words),
                 L(16 * ch), L(16 * ch), L(12 * tab.n_slabs))
         outs = [(out[k], b) for k, b in zip(("body", "avoid", "attack"), obs)]
@@ -249,19 +250,24 @@ class OpenCLBackend:
 
     # ------------------------------------------------------------------ pair_min_distance
     def _body_buffers(self, es):
-        """Device buffers of ``es`` and its bounds (:func:`sphere_bounds`), kept while the
-        same array (the graph's) comes back, so they are built and uploaded once."""
+        """Device buffers of ``es`` and of its bounds (:func:`sphere_bounds`): built and
+        uploaded once while the same large array (the graph's) comes back (see
+        :meth:`Runtime.kept`); for a small one they are made afresh (cheap)."""
         key = (id(es), es.ctypes.data, es.shape)
         with self._lock:
             hit = self._es_cache
-            if hit is not None and hit[0] == key:
-                return hit[2]
-        fb, bb = sphere_bounds(es, SPHERE_BLOCK)
-        d = self.rt.to_device
-        bufs = (d(es), d(fb), d(bb), bb.shape[1], (es, fb, bb))
-        with self._lock:
-            self._es_cache = (key, es, bufs)  # holds es: its id stays unique while cached
-        return bufs
+        small = es.nbytes < self.rt.KEEP_MIN_BYTES   # cheap: recomputed every call
+        if small or hit is None or hit[0] != key:
+            fb, bb = sphere_bounds(es, SPHERE_BLOCK)
+            hit = (key, es, fb, bb)          # holds es: its id stays unique while cached
+            with self._lock:
+                self._es_cache = hit
+        _, _, fb, bb = hit
+        if small:
+            d = self.rt.to_device
+            return d(es), d(fb), d(bb), bb.shape[1], hit
+        k = self.rt.kept
+        return k(es), k(fb, always=True), k(bb, always=True), bb.shape[1], hit
 
     def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
                           stop_below=None):
