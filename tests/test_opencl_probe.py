@@ -185,6 +185,18 @@ def test_doctor_exits_nonzero_when_the_asked_back_end_cannot_run(fake):
     assert run_doctor(DoctorConfig(budget_s=30), out=out, backends=("numpy", "opencl")) == 0
 
 
+def test_bench_gpu_says_which_device_and_when_it_is_no_gpu(fake):
+    from dodge.bench.gpu import device_line
+    line, gpu = device_line()
+    assert not gpu and "pthread-haswell-AMD EPYC [CPU]" in line and "NO GPU" in line
+    fake[0].platforms.append(FakePlatform("NVIDIA CUDA", "OpenCL 3.0 CUDA", [("H100", _Type.GPU)]))
+    line, gpu = device_line()
+    assert gpu and "H100 [GPU]" in line and "NO GPU" not in line
+    fake[0].platforms[:] = fake[0].platforms[:1]
+    line, gpu = device_line()
+    assert not gpu and line.startswith("no usable OpenCL device") and "unknown target CPU" in line
+
+
 # ----------------------------------------------------------------- real devices
 
 def test_real_devices_probe_and_a_broken_probe_is_a_verdict(monkeypatch, tmp_path):
