@@ -434,11 +434,24 @@ class Runtime:
 
     def read_back(self, queue, host, buf):
         """Make the kernel's result in ``buf`` visible in ``host`` (blocking)."""
-        if buf.flags & self.cl.mem_flags.USE_HOST_PTR:
-            mapped, _ = self.cl.enqueue_map_buffer(queue, buf, self.cl.map_flags.READ, 0,
-                                                   host.shape, host.dtype, is_blocking=True)
+        self.read_back_all(queue, [(host, buf)])
+
+    def read_back_all(self, queue, outs):
+        """:meth:`read_back` of every ``(host, buf)`` in ``outs`` with one wait: the reads
+        are queued without blocking and the queue is finished once."""
+        maps = []
+        for host, buf in outs:
+            if buf.flags & self.cl.mem_flags.USE_HOST_PTR:
+                mapped, _ = self.cl.enqueue_map_buffer(queue, buf, self.cl.map_flags.READ, 0,
+                                                       host.shape, host.dtype,
+                                                       is_blocking=False)
+                maps.append((host, mapped))
+            else:
+                self.cl.enqueue_copy(queue, host, buf, is_blocking=False)
+        queue.finish()
+        for host, mapped in maps:
             if mapped.__array_interface__["data"][0] != host.__array_interface__["data"][0]:
                 host[...] = mapped  # the driver kept its own copy after all
             mapped.base.release(queue)
-        else:
-            self.cl.enqueue_copy(queue, host, buf)
+        if maps:
+            queue.finish()

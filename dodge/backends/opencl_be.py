@@ -204,9 +204,7 @@ class OpenCLBackend:
         q = self.rt.queue()
         knl.set_args(*args)
         self.cl.enqueue_nd_range_kernel(q, knl, (n_groups * self.wg,), (self.wg,))
-        for host, buf in outs:
-            self.rt.read_back(q, host, buf)
-        q.finish()
+        self.rt.read_back_all(q, outs)
 
     def _tables(self, tab):
         d = self.rt.to_device

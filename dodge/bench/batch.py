@@ -151,25 +151,29 @@ def main(argv=None) -> int:
           f"{'attacks/s':>10s} {'x loop':>7s}  safe")
     best = {}
     for cname in args.configs:
+        # the back ends take turns at every batch size, so a change of the machine's load
+        # during the run hits them alike (their ratio is what the run measures)
+        engines, loops = {}, {}
         for be in backends:
             eng = Engine(g, backend=be, config=configs[cname])
             small = args.numpy_n if be == "numpy" else args.n_small
             nloop = min(args.loop, small)
-            loop = _loop(eng, states, balls, nloop)
-            print(f"{cname:<8s} {be:<8s} {'loop':>10s} {nloop:8d} {loop:10,.0f} {1.0:7.1f}",
-                  flush=True)
-            for size in args.sizes:
+            engines[be], loops[be] = eng, _loop(eng, states, balls, nloop)
+            print(f"{cname:<8s} {be:<8s} {'loop':>10s} {nloop:8d} {loops[be]:10,.0f} "
+                  f"{1.0:7.1f}", flush=True)
+        for size in args.sizes:
+            for be in backends:
                 if be == "numpy" and size > args.numpy_max:
                     print(f"{cname:<8s} {be:<8s} {size:10,d}  skipped (--numpy-max "
                           f"{args.numpy_max})")
                     continue
-                n = max(size, small)
-                rate, safe = _rate(eng, states, balls, size, n)
+                n = max(size, args.numpy_n if be == "numpy" else args.n_small)
+                rate, safe = _rate(engines[be], states, balls, size, n)
                 best[cname, be] = max(best.get((cname, be), 0.0), rate)
-                print(f"{cname:<8s} {be:<8s} {size:10,d} {n:8d} {rate:10,.0f} {rate / loop:7.1f}"
-                      f"  {safe:.1%}", flush=True)
-            if args.profile and be == backends[0]:
-                _profile(eng, states, balls, min(1000, n_all))
+                print(f"{cname:<8s} {be:<8s} {size:10,d} {n:8d} {rate:10,.0f} "
+                      f"{rate / loops[be]:7.1f}  {safe:.1%}", flush=True)
+        if args.profile:
+            _profile(engines[backends[0]], states, balls, min(1000, n_all))
     if args.workers:
         be = "numba" if "numba" in backends else backends[0]
         n = args.cluster_n
@@ -191,5 +195,9 @@ def main(argv=None) -> int:
     print()
     for (cname, be), rate in best.items():
         print(f"best batch throughput, {cname} settings, {be}: {rate:,.0f} attacks/s")
+    for cname in args.configs:
+        if (cname, "opencl") in best and (cname, "numba") in best:
+            print(f"{cname} settings: opencl / numba = "
+                  f"{best[cname, 'opencl'] / best[cname, 'numba']:.2f} (best batch, same run)")
     print("(issue 6 goal: 10,000 attacks/s with the grid, >= 20x the loop)")
     return 0
