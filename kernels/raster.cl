@@ -5,7 +5,8 @@
  * chunk into local memory (placed, candidate rows, anchor column), OR-ed into
  * the row groups each work-item owns of a local slab image (common.h), and
  * each work-item then writes its row groups of out[set, slab, :] (zeros
- * outside the rows the spheres reach).
+ * outside the rows the spheres reach, unless `zeroed` says that out is all
+ * zeros already: the host's zeroed array used in place on a CPU device).
  */
 #include "common.h"
 
@@ -17,6 +18,7 @@ __kernel void rasterise(__global const float4 *spheres,   /* (N, 4) x y z r, set
                         __global const float *yb,         /* (n_slabs+1,) */
                         const geom_t g,
                         const int chunk,
+                        const int zeroed,                 /* out is all zeros already */
                         __global uint *out,               /* (S, n_slabs, words) */
                         __local uint *mask,               /* (words,) */
                         __local float4 *st_sph,           /* (chunk,) */
@@ -50,10 +52,19 @@ __kernel void rasterise(__global const float4 *spheres,   /* (N, 4) x y z r, set
             raster_staged(mask, st_sph, st_box, n_st, xc, zc, s, ylo, yhi, g, lid, wg);
         }
         __global uint *o = out + ((size_t)set * g.n_slabs + s) * g.words;
-        for (int gr = lid; gr < ngrp; gr += wg) {
-            const int live = gr >= r0 && gr <= r1;
-            for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w)
-                o[w] = live ? mask[w] : 0u;
+        if (zeroed) {                   /* only the rows the spheres reach */
+            if (r0 <= r1) {
+                const int first = r0 + (((lid - r0) % wg) + wg) % wg;
+                for (int gr = first; gr <= r1; gr += wg)
+                    for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w)
+                        o[w] = mask[w];
+            }
+        } else {
+            for (int gr = lid; gr < ngrp; gr += wg) {
+                const int live = gr >= r0 && gr <= r1;
+                for (int w = gr * g.grp_words; w < (gr + 1) * g.grp_words; ++w)
+                    o[w] = live ? mask[w] : 0u;
+            }
         }
     }
 }

@@ -215,14 +215,16 @@ class OpenCLBackend:
         S = len(placements)
         if S == 0 or len(spheres) == 0:
             return np.zeros((S, tab.n_slabs, tab.words), dtype=np.uint32)
-        out = np.empty((S, tab.n_slabs, tab.words), dtype=np.uint32)
+        out = np.zeros((S, tab.n_slabs, tab.words), dtype=np.uint32)
         d = self.rt.to_device
         xc, zc, yb, g = self._tables(tab)
         ob = self.rt.out_buffer(out)
+        # used in place (a CPU device), the zeroed host array needs only the live rows
+        zeroed = np.int32(bool(ob.flags & self.cl.mem_flags.USE_HOST_PTR))
         ch = self.tuning.sphere_chunk
         L = self.cl.LocalMemory
-        args = (d(spheres), d(set_offsets), d(placements), xc, zc, yb, g, np.int32(ch), ob,
-                L(4 * tab.words), L(16 * ch), L(16 * ch))
+        args = (d(spheres), d(set_offsets), d(placements), xc, zc, yb, g, np.int32(ch), zeroed,
+                ob, L(4 * tab.words), L(16 * ch), L(16 * ch))
         self._run(self._kernel("raster.cl", "rasterise"), S, args, [(out, ob)])
         return out
 
