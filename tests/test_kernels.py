@@ -477,6 +477,12 @@ def opencl_or_skip():
     return need_backend("opencl", work_group_size=4)
 
 
+def _passing_index() -> int:
+    """Index of the first device that passes the probe (device 0 may be one that fails)."""
+    from dodge.backends import _opencl_runtime as R
+    return next(i for i, _, res in R.probe_all() if res.ok)
+
+
 def test_registry():
     with pytest.raises(ValueError, match="unknown back end 'cuda'"):
         get_backend("cuda")
@@ -508,7 +514,8 @@ def test_auto_prefers_a_gpu_and_numba_on_a_cpu(monkeypatch):
     monkeypatch.setattr(B, "_is_gpu", lambda dev: False)
     assert get_backend("auto").name == "numba"            # OpenCL on the CPU only: numba
     opencl_or_skip()
-    assert get_backend("auto", device=0).name == "opencl"  # a named device is used
+    ok = _passing_index()
+    assert get_backend("auto", device=ok).name == "opencl"  # a named device is used
     monkeypatch.setattr(B, "_is_gpu", lambda dev: True)
     assert get_backend("auto").name == "opencl"            # a GPU is used
 
@@ -518,7 +525,7 @@ def test_opencl_device_from_environment(monkeypatch):
     monkeypatch.setenv("DODGE_OPENCL_DEVICE", "no-such-device")
     with pytest.raises(BackendUnavailable, match="no OpenCL device matches 'no-such-device'"):
         get_backend("opencl")
-    monkeypatch.setenv("DODGE_OPENCL_DEVICE", "0")
+    monkeypatch.setenv("DODGE_OPENCL_DEVICE", str(_passing_index()))
     assert get_backend("opencl").name == "opencl"
 
 
