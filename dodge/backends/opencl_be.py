@@ -9,16 +9,29 @@ Implements DESIGN.md §4 "Regions and slab masks", "Pruning" and the Vd
 distance of "Evaluation".
 
 Launch shapes: one work-group per set (``rasterise``) or pair
-(``pair_overlap``, ``pair_min_distance``), so the global size is always a
-whole number of work-groups, as PoCL requires (no uneven groups).
-The work-group size and the number of spheres staged in local memory at a
-time are tunables (:class:`OpenCLTuning`); tests use tiny ones so small
-inputs cross work-item and chunk boundaries.
+(``pair_min_distance``), or per ``pairs_per_group`` pairs (``pair_overlap``;
+several on a CPU, where PoCL's cost per group is then shared), so the
+global size is always a whole number of work-groups, as PoCL requires (no
+uneven groups).  The work-group size, the spheres staged in local memory at
+a time and the pairs per group are tunables (:class:`OpenCLTuning`); tests
+use tiny ones so small inputs cross work-item, chunk and group boundaries.
+With one work-item per group (the CPU default) the programs are built with
+``-DDODGE_WG1``: local barriers and atomics become plain code.
+
+``pair_min_distance`` culls exactly and stops early (``stop_below``), like
+the numba kernel but in a group-wide form (``kernels/distance.cl``): it
+needs per-frame bounding spheres of the body (:func:`sphere_bounds`),
+computed once per graph array.
+
+Buffers: the graph's large arrays (candidate masks, body spheres and their
+bounds) are uploaded once and reused across calls and blocks while the same
+array comes back (:meth:`~dodge.backends._opencl_runtime.Runtime.kept`); on
+a CPU device they, and large results, are used in place (zero-copy).  Other
+inputs are copied per call.
 
 Thread safety: see :mod:`dodge.backends._opencl_runtime` (per-thread queues
-and kernels).  Every call blocks until its results are back; inputs are
-copied to the device (on a CPU device large arrays, e.g. the candidate
-masks, are used in place, and large results are written in place).
+and kernels; the kept buffers and bounds are shared under a lock).  Every
+call blocks until its results are back.
 """
 from __future__ import annotations
 
