@@ -96,14 +96,14 @@ def cmd_build(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    if args.what == "kernels":
+    if args.what == "gpu":
+        from .bench.gpu import main as m
+    elif args.what == "kernels":
         from .bench.kernels import main as m
     elif args.what == "build":
         from .bench.build import main as m
     elif args.what == "table1":
         from .bench.table1 import main as m
-    elif args.what == "gpu":
-        from .bench.gpu import main as m
     else:
         from .bench.batch import main as m
     return int(m(args.rest) or 0)

@@ -192,12 +192,12 @@ def main(argv=None) -> int:
         finally:
             if tmp:
                 os.unlink(tmp)
+    for cname in args.configs:
+        if (cname, "opencl") in best and (cname, "numba") in best:
+            print(f"\n{cname} settings: opencl / numba = "
+                  f"{best[cname, 'opencl'] / best[cname, 'numba']:.2f} (best batch, same run)")
     print()
     for (cname, be), rate in best.items():
         print(f"best batch throughput, {cname} settings, {be}: {rate:,.0f} attacks/s")
-    for cname in args.configs:
-        if (cname, "opencl") in best and (cname, "numba") in best:
-            print(f"{cname} settings: opencl / numba = "
-                  f"{best[cname, 'opencl'] / best[cname, 'numba']:.2f} (best batch, same run)")
     print("(issue 6 goal: 10,000 attacks/s with the grid, >= 20x the loop)")
     return 0
