@@ -175,7 +175,9 @@ def cmd_annotate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    if args.what == "kernels":
+    if args.what == "gpu":
+        from .bench.gpu import main as m
+    elif args.what == "kernels":
         from .bench.kernels import main as m
     elif args.what == "build":
         from .bench.build import main as m
@@ -227,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_output_args(pa)
     pa.set_defaults(func=cmd_annotate)
     pbe = sub.add_parser("bench", help="benchmarks (ratios between back ends, one run)")
-    pbe.add_argument("what", choices=("kernels", "build", "table1", "batch", "reach"))
+    pbe.add_argument("what", choices=("kernels", "build", "table1", "batch", "reach", "gpu"))
     pbe.add_argument("rest", nargs=argparse.REMAINDER)
     pbe.set_defaults(func=cmd_bench)
     # subcommands that live in their own modules (each exposes add_parser(sub))

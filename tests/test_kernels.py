@@ -3,8 +3,9 @@
 Bitsets and counts must be identical, distances within 1e-5 m
 (tests/tolerance.py).  The reference itself is checked on hand-counted cases
 and against a literal per-pixel loop.  OpenCL runs with tiny work-groups and
-sphere chunks so small inputs cross work-item and chunk boundaries; it skips
-with the reason when no device exists, except under ``CI`` (then it fails).
+sphere chunks (and a few pairs per work-group) so small inputs cross
+work-item, chunk and group boundaries; it skips with the probe's reason when
+no device passes, except under ``CI`` (then it fails).
 """
 from __future__ import annotations
 
@@ -29,15 +30,16 @@ from dodge.engine.masks import (
     unpack_bits,
 )
 from dodge.errors import BackendUnavailable
+from tests.backend_util import need_backend
 from tests.tolerance import assert_same
 
 F32 = np.float32
 BACKENDS = [
     ("numpy", {}),
     ("numba", {}),
-    ("opencl", {"work_group_size": 4, "sphere_chunk": 3}),
+    ("opencl", {"work_group_size": 4, "sphere_chunk": 3, "pairs_per_group": 3}),
     ("opencl", {"work_group_size": 8}),
-    ("opencl", {"work_group_size": 1}),
+    ("opencl", {"work_group_size": 1, "pairs_per_group": 5}),
 ]
 CFGS = {
     "default": MaskConfig(),
@@ -54,12 +56,7 @@ def _id(p):
 @pytest.fixture(params=BACKENDS, ids=[_id(p) for p in BACKENDS])
 def backend(request):
     name, kw = request.param
-    try:
-        return get_backend(name, **kw)
-    except BackendUnavailable as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"in CI every back end must run: {exc}")
-        pytest.skip(f"back end {name} unavailable here: {exc}")
+    return need_backend(name, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -477,12 +474,13 @@ def test_validation_errors(ref):
 
 def opencl_or_skip():
     """A small-work-group OpenCL back end; skips without a device (fails under CI)."""
-    try:
-        return get_backend("opencl", work_group_size=4)
-    except BackendUnavailable as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"in CI the OpenCL back end must run: {exc}")
-        pytest.skip(f"no OpenCL device: {exc}")
+    return need_backend("opencl", work_group_size=4)
+
+
+def _passing_index() -> int:
+    """Index of the first device that passes the probe (device 0 may be one that fails)."""
+    from dodge.backends import _opencl_runtime as R
+    return next(i for i, _, res in R.probe_all() if res.ok)
 
 
 def test_registry():
@@ -497,26 +495,28 @@ def test_registry():
         get_backend("opencl", device=99)
 
 
-def test_auto_falls_back_to_numba_with_one_warning(monkeypatch, caplog):
+def test_auto_falls_back_to_numba_without_a_warning(monkeypatch, caplog):
+    """No OpenCL device: numba, the intended CPU back end, is chosen quietly (issue 15)."""
     import dodge.backends as B
-    monkeypatch.setattr(B, "_opencl_device_exists", lambda: (False, "test: no device"))
-    monkeypatch.setattr(B, "_warned_fallback", False)
-    with caplog.at_level("WARNING", logger="dodge.backends"):
+    monkeypatch.delenv("DODGE_OPENCL_DEVICE", raising=False)
+    monkeypatch.setattr(B, "_opencl_auto_device", lambda: (None, "test: no device"))
+    with caplog.at_level("INFO", logger="dodge.backends"):
         assert get_backend("auto").name == "numba"
         assert get_backend("auto", work_group_size=4).name == "numba"
-    assert [r.getMessage() for r in caplog.records].count(
-        "dodge: no OpenCL device (test: no device); using the numba back end") == 1
+    assert not [r for r in caplog.records if r.levelno >= 30]
+    assert any("test: no device" in r.getMessage() for r in caplog.records)
 
 
 def test_auto_prefers_a_gpu_and_numba_on_a_cpu(monkeypatch):
     import dodge.backends as B
-    monkeypatch.setattr(B, "_opencl_device_exists", lambda: (True, ""))
     monkeypatch.delenv("DODGE_OPENCL_DEVICE", raising=False)
-    monkeypatch.setattr(B, "_opencl_gpu_exists", lambda: False)
+    monkeypatch.setattr(B, "_opencl_auto_device", lambda: (object(), ""))
+    monkeypatch.setattr(B, "_is_gpu", lambda dev: False)
     assert get_backend("auto").name == "numba"            # OpenCL on the CPU only: numba
     opencl_or_skip()
-    assert get_backend("auto", device=0).name == "opencl"  # a named device is used
-    monkeypatch.setattr(B, "_opencl_gpu_exists", lambda: True)
+    ok = _passing_index()
+    assert get_backend("auto", device=ok).name == "opencl"  # a named device is used
+    monkeypatch.setattr(B, "_is_gpu", lambda dev: True)
     assert get_backend("auto").name == "opencl"            # a GPU is used
 
 
@@ -525,7 +525,7 @@ def test_opencl_device_from_environment(monkeypatch):
     monkeypatch.setenv("DODGE_OPENCL_DEVICE", "no-such-device")
     with pytest.raises(BackendUnavailable, match="no OpenCL device matches 'no-such-device'"):
         get_backend("opencl")
-    monkeypatch.setenv("DODGE_OPENCL_DEVICE", "0")
+    monkeypatch.setenv("DODGE_OPENCL_DEVICE", str(_passing_index()))
     assert get_backend("opencl").name == "opencl"
 
 
@@ -578,3 +578,27 @@ def test_opencl_build_failure_carries_the_log(tmp_path, monkeypatch):
     with pytest.raises(KernelBuildError, match="broken.cl") as info:
         be.impl.rt.build("broken.cl")
     assert "nope" in info.value.log
+
+
+def test_opencl_keeps_large_arrays_on_the_device(ref):
+    """The graph's large arrays are uploaded once and reused; another array is not mixed up."""
+    be = opencl_or_skip()
+    rt = be.impl.rt
+    cfg = MaskConfig()
+    att, att_off, body, avoid, pa, pm, pp, pw = overlap_inputs(4, cfg, P=30, M=4)
+    big_b = np.ascontiguousarray(np.tile(body, (40, 1, 1)))    # 160 masks: 2.3 MB
+    big_v = np.ascontiguousarray(np.tile(avoid, (40, 1, 1)))
+    assert big_b.nbytes >= rt.KEEP_MIN_BYTES
+    args = (att, att_off, big_b, big_v, pa, pm + 4 * 17, pp, pw)
+    want = ref.pair_overlap(*args, cfg)
+    for _ in range(2):
+        got = be.pair_overlap(*args, cfg)
+        for k in want:
+            assert_same(got[k], want[k], f"kept {k}")
+    kept = [v[0] for v in rt._kept.values()]
+    assert any(a is big_b for a in kept) and any(a is big_v for a in kept)
+    other = np.ascontiguousarray(big_v[::-1])                  # new content, new array
+    args2 = (att, att_off, other, big_v, pa, pm, pp, pw)
+    want2, got2 = ref.pair_overlap(*args2, cfg), be.pair_overlap(*args2, cfg)
+    for k in want2:
+        assert_same(got2[k], want2[k], f"fresh {k}")

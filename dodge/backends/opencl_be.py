@@ -9,20 +9,34 @@ Implements DESIGN.md §4 "Regions and slab masks", "Pruning" and the Vd
 distance of "Evaluation".
 
 Launch shapes: one work-group per set (``rasterise``) or pair
-(``pair_overlap``, ``pair_min_distance``), so the global size is always a
-whole number of work-groups, as PoCL requires (no uneven groups).
-The work-group size and the number of spheres staged in local memory at a
-time are tunables (:class:`OpenCLTuning`); tests use tiny ones so small
-inputs cross work-item and chunk boundaries.
+(``pair_min_distance``), or per ``pairs_per_group`` pairs (``pair_overlap``;
+several on a CPU, where PoCL's cost per group is then shared), so the
+global size is always a whole number of work-groups, as PoCL requires (no
+uneven groups).  The work-group size, the spheres staged in local memory at
+a time and the pairs per group are tunables (:class:`OpenCLTuning`); tests
+use tiny ones so small inputs cross work-item, chunk and group boundaries.
+With one work-item per group (the CPU default) the programs are built with
+``-DDODGE_WG1``: local barriers and atomics become plain code.
+
+``pair_min_distance`` culls exactly and stops early (``stop_below``), like
+the numba kernel but in a group-wide form (``kernels/distance.cl``): it
+needs per-frame bounding spheres of the body (:func:`sphere_bounds`),
+computed once per graph array.
+
+Buffers: the graph's large arrays (candidate masks, body spheres and their
+bounds) are uploaded once and reused across calls and blocks while the same
+array comes back (:meth:`~dodge.backends._opencl_runtime.Runtime.kept`); on
+a CPU device they, and large results, are used in place (zero-copy).  Other
+inputs are copied per call.
 
 Thread safety: see :mod:`dodge.backends._opencl_runtime` (per-thread queues
-and kernels).  Every call blocks until its results are back; inputs are
-copied to the device (on a CPU device large arrays, e.g. the candidate
-masks, are used in place, and large results are written in place).
+and kernels; the kept buffers and bounds are shared under a lock).  Every
+call blocks until its results are back.
 """
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,19 +72,91 @@ class OpenCLTuning:
         Spheres staged in local memory at a time (rasterise, pair_overlap).
     build_options : tuple of str
         Extra compiler options (``-I kernel_dir()`` is always added).
+    pairs_per_group : int or None
+        Pairs one work-group of ``pair_overlap`` walks in turn; ``None``:
+        :data:`PAIRS_PER_GROUP_CPU` on a CPU device (PoCL's cost per
+        work-group is then paid once per few pairs), 1 on others (a GPU
+        wants many groups).
     """
 
     work_group_size: int | None = None
     sphere_chunk: int = 64
     build_options: tuple = ()
+    pairs_per_group: int | None = None
 
     def __post_init__(self):
         wg = self.work_group_size
         if wg is not None and (not isinstance(wg, (int, np.integer)) or wg < 1):
             raise ValueError(f"OpenCLTuning.work_group_size must be a positive int, got {wg!r}")
+        ppg = self.pairs_per_group
+        if ppg is not None and (not isinstance(ppg, (int, np.integer)) or ppg < 1):
+            raise ValueError(f"OpenCLTuning.pairs_per_group must be a positive int, got {ppg!r}")
         if not isinstance(self.sphere_chunk, (int, np.integer)) or self.sphere_chunk < 1:
             raise ValueError(f"OpenCLTuning.sphere_chunk must be a positive int, "
                              f"got {self.sphere_chunk!r}")
+
+
+#: pairs per work-group of pair_overlap on a CPU device (see OpenCLTuning)
+PAIRS_PER_GROUP_CPU = 16
+
+#: body spheres per bounding block in pair_min_distance (consecutive spheres lie on one limb)
+SPHERE_BLOCK = 6
+
+
+def stop_f32(stop_below) -> np.float32:
+    """``stop_below`` as the kernel's float32 threshold, rounded *down* (``-inf``: none).
+
+    A pair the kernel stops (float32 distance < threshold <= stop_below) is
+    then always below ``stop_below`` for :func:`mark_stopped` as well.
+    """
+    if stop_below is None or np.isneginf(stop_below):
+        return np.float32(-np.inf)
+    f = np.float32(stop_below)
+    if np.isfinite(f) and float(f) > float(stop_below):
+        f = np.nextafter(f, np.float32(-np.inf))
+    return np.float32(f)
+
+
+def sphere_bounds(es: np.ndarray, blk: int) -> tuple:
+    """Bounding spheres of each frame's body spheres: whole body and blocks of ``blk``.
+
+    Parameters
+    ----------
+    es : (TF, B, 4) float32, metres, edge-local frame (x, y, z, r)
+
+    Returns
+    -------
+    fb : (TF, 4) float32
+        Centre (x, y, z) and radius of a sphere containing every body sphere of the frame.
+    bb : (TF, ceil(B / blk), 4) float32
+        The same for each block of ``blk`` consecutive body spheres.
+
+    Radii are padded (relative and absolute 1e-5 m, then rounded up to float32)
+    so that rounding never makes a bound too tight.  A body sphere interpolated
+    between two frames lies inside the interpolation of their bounds, which is
+    what ``kernels/distance.cl`` uses as a lower bound.
+    """
+    e = es.astype(np.float64)
+    TF, B = e.shape[:2]
+    nblk = max(1, -(-B // blk))
+
+    def bound(part):
+        c = part[..., :3].mean(axis=-2)
+        R = (np.linalg.norm(part[..., :3] - c[..., None, :], axis=-1) + part[..., 3]).max(-1)
+        out = np.empty(part.shape[:-2] + (4,), np.float32)
+        out[..., :3] = c
+        r = R * (1.0 + 1e-5) + 1e-5
+        r32 = r.astype(np.float32)
+        out[..., 3] = np.where(r32 < r, np.nextafter(r32, np.float32(np.inf)), r32)
+        return out
+
+    if B == 0:
+        return np.zeros((TF, 4), np.float32), np.zeros((TF, nblk, 4), np.float32)
+    fb = bound(e)
+    bb = np.empty((TF, nblk, 4), np.float32)
+    for i in range(nblk):
+        bb[:, i] = bound(e[:, i * blk:(i + 1) * blk])
+    return fb, bb
 
 
 def geometry(tab: MaskTables) -> np.ndarray:
@@ -90,20 +176,28 @@ class OpenCLBackend:
     ----------
     device : int, str, pyopencl.Device or None
         See :func:`dodge.backends._opencl_runtime.pick_device`.
-    work_group_size, sphere_chunk, build_options
+    work_group_size, sphere_chunk, build_options, pairs_per_group
         See :class:`OpenCLTuning`.
     """
 
     name = "opencl"
 
-    def __init__(self, device=None, work_group_size=None, sphere_chunk=64, build_options=()):
+    def __init__(self, device=None, work_group_size=None, sphere_chunk=64, build_options=(),
+                 pairs_per_group=None):
         self.rt = R.Runtime(R.pick_device(device))
         self.cl = self.rt.cl
         wg = work_group_size
         if wg is None:
             wg = 1 if self.rt.is_cpu else 64
-        self.tuning = OpenCLTuning(int(wg), int(sphere_chunk), tuple(build_options))
+        ppg = pairs_per_group
+        if ppg is None:
+            ppg = PAIRS_PER_GROUP_CPU if self.rt.is_cpu else 1
+        self.tuning = OpenCLTuning(int(wg), int(sphere_chunk), tuple(build_options), int(ppg))
         self.wg = self.tuning.work_group_size
+        self._options = self.tuning.build_options + (("-DDODGE_WG1",) if self.wg == 1 else ())
+        self.ppg = self.tuning.pairs_per_group
+        self._lock = threading.Lock()
+        self._es_cache = None
         if self.wg > self.rt.device.max_work_group_size:
             raise ValueError(f"work_group_size={self.wg} exceeds the device's maximum "
                              f"{self.rt.device.max_work_group_size}")
@@ -113,19 +207,17 @@ class OpenCLBackend:
 
     def build_all(self, extra_options=()):
         """Build every program now (e.g. with ``("-Werror",)``); returns the programs."""
-        opts = self.tuning.build_options + tuple(extra_options)
+        opts = self._options + tuple(extra_options)
         return {name: self.rt.build(name, opts) for name in PROGRAMS}
 
     def _kernel(self, prog, name):
-        return self.rt.kernel(prog, name, self.tuning.build_options)
+        return self.rt.kernel(prog, name, self._options)
 
     def _run(self, knl, n_groups, args, outs):
         q = self.rt.queue()
         knl.set_args(*args)
         self.cl.enqueue_nd_range_kernel(q, knl, (n_groups * self.wg,), (self.wg,))
-        for host, buf in outs:
-            self.rt.read_back(q, host, buf)
-        q.finish()
+        self.rt.read_back_all(q, outs)
 
     def _tables(self, tab):
         d = self.rt.to_device
@@ -136,14 +228,16 @@ class OpenCLBackend:
         S = len(placements)
         if S == 0 or len(spheres) == 0:
             return np.zeros((S, tab.n_slabs, tab.words), dtype=np.uint32)
-        out = np.empty((S, tab.n_slabs, tab.words), dtype=np.uint32)
+        out = np.zeros((S, tab.n_slabs, tab.words), dtype=np.uint32)
         d = self.rt.to_device
         xc, zc, yb, g = self._tables(tab)
         ob = self.rt.out_buffer(out)
+        # used in place (a CPU device), the zeroed host array needs only the live rows
+        zeroed = np.int32(bool(ob.flags & self.cl.mem_flags.USE_HOST_PTR))
         ch = self.tuning.sphere_chunk
         L = self.cl.LocalMemory
-        args = (d(spheres), d(set_offsets), d(placements), xc, zc, yb, g, np.int32(ch), ob,
-                L(4 * tab.words), L(16 * ch), L(16 * ch))
+        args = (d(spheres), d(set_offsets), d(placements), xc, zc, yb, g, np.int32(ch), zeroed,
+                ob, L(4 * tab.words), L(16 * ch), L(16 * ch))
         self._run(self._kernel("raster.cl", "rasterise"), S, args, [(out, ob)])
         return out
 
@@ -158,14 +252,36 @@ class OpenCLBackend:
         obs = [self.rt.out_buffer(out[k]) for k in ("body", "avoid", "attack")]
         ch = self.tuning.sphere_chunk
         L = self.cl.LocalMemory
-        args = (d(att), d(att_off), d(body), d(avoid), d(pa), d(pm), d(pp), d(pw), xc, zc, yb,
-                g, np.int32(ch), *obs, L(4 * tab.words), L(16 * ch), L(16 * ch),
-                L(12 * tab.n_slabs))
+        ppg = self.ppg
+        k = self.rt.kept
+        args = (d(att), d(att_off), k(body), k(avoid), d(pa), d(pm), d(pp), d(pw), xc, zc, yb,
+                g, np.int32(ch), np.int32(P), np.int32(ppg), *obs, L(4 * tab.words),
+                L(16 * ch), L(16 * ch), L(12 * tab.n_slabs))
         outs = [(out[k], b) for k, b in zip(("body", "avoid", "attack"), obs)]
-        self._run(self._kernel("overlap.cl", "pair_overlap"), P, args, outs)
+        self._run(self._kernel("overlap.cl", "pair_overlap"), -(-P // ppg), args, outs)
         return out
 
     # ------------------------------------------------------------------ pair_min_distance
+    def _body_buffers(self, es):
+        """Device buffers of ``es`` and of its bounds (:func:`sphere_bounds`): built and
+        uploaded once while the same large array (the graph's) comes back (see
+        :meth:`Runtime.kept`); for a small one they are made afresh (cheap)."""
+        key = (id(es), es.ctypes.data, es.shape)
+        with self._lock:
+            hit = self._es_cache
+        small = es.nbytes < self.rt.KEEP_MIN_BYTES   # cheap: recomputed every call
+        if small or hit is None or hit[0] != key:
+            fb, bb = sphere_bounds(es, SPHERE_BLOCK)
+            hit = (key, es, fb, bb)          # holds es: its id stays unique while cached
+            with self._lock:
+                self._es_cache = hit
+        _, _, fb, bb = hit
+        if small:
+            d = self.rt.to_device
+            return d(es), d(fb), d(bb), bb.shape[1], hit
+        k = self.rt.kept
+        return k(es), k(fb, always=True), k(bb, always=True), bb.shape[1], hit
+
     def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
                           stop_below=None):
         P = len(pa)
@@ -177,10 +293,14 @@ class OpenCLBackend:
         if P == 0 or len(att) == 0 or B == 0:
             return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
         d = self.rt.to_device
+        d_es, d_fb, d_bb, nblk, _keep = self._body_buffers(es)
         outs = [(h, self.rt.out_buffer(h)) for h in (dmin, tmin, bidx, aidx)]
         L = self.cl.LocalMemory
-        args = (d(att), d(att_off), d(es), d(e_off), d(s_off), d(se), d(st0), d(sf0), d(srate),
-                d(sp), d(pa), np.int32(B), *(b for _, b in outs),
+        args = (d(att), d(att_off), d_es, d(e_off), d(s_off), d(se), d(st0), d(sf0), d(srate),
+                d(sp), d(pa), np.int32(B), d_fb, d_bb, np.int32(nblk), np.int32(SPHERE_BLOCK),
+                stop_f32(stop_below), *(b for _, b in outs),
                 L(4 * self.wg), L(4 * self.wg), L(4 * self.wg))
         self._run(self._kernel("distance.cl", "pair_min_distance"), P, args, outs)
-        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)   # exact, then the rule
+        # the kernel stops a pair at its first distance below stop_below (exact otherwise);
+        # the rule then reports every pair below it as such
+        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
