@@ -53,7 +53,17 @@ def test_player_follows_a_queued_dodge(engine, boxing_graph):
             pos = clip.positions()
             want = (1 - w) * pos[f0] + w * pos[min(f0 + 1, clip.n_frames - 1)]
             assert np.abs(pl.pose() - want).max() < 0.02
-    assert visited[1:1 + len(res.path)] == list(res.path)
+    # the player visits the timeline's edges in order (an entry may go on in the edge it
+    # leaves, then that edge is visited once)
+    # (a segment that lasts no time, as a continuation left at its first frame, is skipped)
+    seg = res.segments
+    t_end = np.append(seg["t0"][1:], seg["end_t"])
+    want = []
+    for k, e in enumerate(seg["edge"]):
+        if t_end[k] - seg["t0"][k] > 1e-9 and (not want or want[-1] != int(e)):
+            want.append(int(e))
+    assert visited[:len(want)] == want
+    assert set(want[1:]) <= set(res.path.tolist())
 
 
 def test_step_rejects_bad_dt(engine):

@@ -68,7 +68,9 @@ def _dodges(engine, queries, limit=None):
 def test_candidate_masks_reproduce_engine_counts(small_graph, queries, prune):
     from dodge.search.config import SearchConfig
     from dodge.search.engine import Engine
-    eng = Engine(small_graph[1], backend="numba", config=SearchConfig(prune=prune))
+    # (reactive candidates are pruned only when asked: prune_entries)
+    eng = Engine(small_graph[1], backend="numba",
+                 config=SearchConfig(prune=prune, prune_entries=True))
     found = _dodges(eng, queries, limit=6)
     for st, b, r in found:
         m = V.candidate_masks(eng, st, b, r)

@@ -135,8 +135,8 @@ def candidate_masks(engine, state, attack, result) -> CandidateMasks:
     segment's placement (float32, as the pruning stage), and rasterised
     with the engine's back end; the time window is the retimed dodge range
     (``SearchConfig.prune="window"``) or the whole attack (``"whole"``).
-    So ``candidate_masks(...).Va == result.Va`` and, for a non-exhaustive
-    search, ``pruned`` is False.
+    So ``candidate_masks(...).Va == result.Va`` and, for a search that prunes
+    (graph candidates, not exhaustive), ``pruned`` is False.
     """
     if not getattr(result, "found", False) or getattr(result, "dodge_edge", -1) < 0:
         raise ValueError("candidate_masks: the result holds no dodge "
@@ -153,8 +153,7 @@ def candidate_masks(engine, state, attack, result) -> CandidateMasks:
     if engine.config.prune == "whole":
         win = (-np.inf, np.inf)
     else:
-        dt = np.nan_to_num(engine.graph.arrays["edge_dodge_t"][e].astype(np.float64))
-        win = (float(seg["t0"][k]) + dt[0], float(seg["t0"][k]) + dt[1])
+        win = tuple(float(v) for v in np.asarray(result.dodge_window, np.float32))
     return dodge_masks(engine.graph, e, np.asarray(q["att"], np.float32), pl, win,
                        backend=engine.backend)
 
