@@ -158,9 +158,7 @@ def motion_metrics(clip, foot_idx, contact=0.03):
     step = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
     feet = pos[:, foot_idx]                                 # (T, F, 3)
     v = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * clip.fps
-    low = np.minimum(feet[1:, :, 1], feet[:-1, :, 1]) < contact
-    ground = pos[..., 1].min()
-    low = np.minimum(feet[1:, :, 1], feet[:-1, :, 1]) - min(ground, 0.0) < contact
+    low = np.maximum(feet[1:, :, 1], feet[:-1, :, 1]) < contact   # near the ground (y = 0)
     return float(step.max()), v[low]
 
 

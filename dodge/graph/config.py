@@ -62,6 +62,12 @@ class GraphConfig:
         How close to a dodge's annotated start an entry may land (seconds;
         the blend may overlap the dodge's first frames when this is below
         ``entry_blend_s``).
+    entry_foot_slack : float
+        Metres: an entry is taken only if, with the support feet together, the
+        other foot of the run-up lands within this of where it stands (else it
+        would slide across the blend).  Off in effect by default (1 m): on the
+        boxing data 0.08 m halved the avoided balls and hardly reduced the
+        sliding during blends.
     entries : bool
         Compute the reactive entries at build time.
     """
@@ -89,6 +95,7 @@ class GraphConfig:
     entry_blend_s: float = 0.1
     entry_runup_s: float = 0.3
     entry_min_runup_s: float = 0.05
+    entry_foot_slack: float = 1.0
     entries: bool = True
 
     def __post_init__(self):

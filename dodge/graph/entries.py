@@ -223,7 +223,7 @@ def _windows(pos, fo, edge, frame, nxt, ends, B, step, chain_place, use_place):
 
 
 @nb.njit(cache=True, parallel=True)
-def _best_entries(win_a, calm, win_b, b_off, w, thresh, feet):
+def _best_entries(win_a, calm, win_b, b_off, w, thresh, feet, foot_slack):
     """Per frame and dodge, the best run-up entry under ``thresh`` (m RMS).
 
     ``win_a (TF, S, J, 3)`` continuation windows (edge-local), ``win_b (R, S,
@@ -234,7 +234,9 @@ def _best_entries(win_a, calm, win_b, b_off, w, thresh, feet):
     placement then keeps that rotation but moves the run-up so that the
     support foot (of ``feet``, the lower one in the continuation's first
     frame) lands where it stands in the continuation: the foot stays
-    planted through the blend.
+    planted through the blend.  An entry whose other foot would land more
+    than ``foot_slack`` metres (horizontally) from where it stands is not
+    taken: it would slide across the blend.
     """
     TF, S, J, _ = win_a.shape
     D = b_off.shape[0] - 1
@@ -280,6 +282,17 @@ def _best_entries(win_a, calm, win_b, b_off, w, thresh, feet):
                 dx = win_a[g, s, j, 0] - amx
                 dz = win_a[g, s, j, 2] - amz
                 asq += w[j] * (dx * dx + dz * dz)
+        # support foot (lower in the continuation's first sample) and the other one
+        fs = -1
+        fo_ = -1
+        if feet.shape[0] > 0:
+            fs = feet[0]
+            for q in range(feet.shape[0]):
+                if win_a[g, 0, feet[q], 1] < win_a[g, 0, fs, 1]:
+                    fs = feet[q]
+            for q in range(feet.shape[0]):
+                if feet[q] != fs:
+                    fo_ = feet[q]
         for d in range(D):
             best = np.inf
             bk = -1
@@ -301,28 +314,31 @@ def _best_entries(win_a, calm, win_b, b_off, w, thresh, feet):
                         Y += w[j] * dy * dy
                 m = math.sqrt(P * P + Q * Q)
                 d2 = asq + bsq[r] - 2.0 * m + Y
-                if d2 < best:
-                    best = d2
-                    bk = r - b_off[d]
-                    if m > 0:
-                        bc = P / m
-                        bs = Q / m
-                    else:
-                        bc = 1.0
-                        bs = 0.0
+                if d2 >= best or d2 > lim:
+                    continue
+                c_, s_ = (P / m, Q / m) if m > 0 else (1.0, 0.0)
+                if fo_ >= 0:
+                    # the other foot of the run-up, aligned with the support feet together
+                    ox = win_b[r, 0, fo_, 0] - win_b[r, 0, fs, 0]
+                    oz = win_b[r, 0, fo_, 2] - win_b[r, 0, fs, 2]
+                    px = win_a[g, 0, fs, 0] + c_ * ox + s_ * oz
+                    pz = win_a[g, 0, fs, 2] - s_ * ox + c_ * oz
+                    if math.sqrt((px - win_a[g, 0, fo_, 0]) ** 2
+                                 + (pz - win_a[g, 0, fo_, 2]) ** 2) > foot_slack:
+                        continue
+                best = d2
+                bk = r - b_off[d]
+                bc = c_
+                bs = s_
             if bk >= 0 and best <= lim:
                 r = b_off[d] + bk
                 kout[g, d] = bk
                 dout[g, d] = math.sqrt(max(best, 0.0) / wsum)
                 # t = anchor_a - R anchor_b, R(x, z) = (c x + s z, -s x + c z)
                 ax_, az_, bx_, bz_ = amx, amz, bmx[r], bmz[r]
-                if feet.shape[0] > 0:
-                    fj = feet[0]
-                    for q in range(feet.shape[0]):
-                        if win_a[g, 0, feet[q], 1] < win_a[g, 0, fj, 1]:
-                            fj = feet[q]
-                    ax_, az_ = win_a[g, 0, fj, 0], win_a[g, 0, fj, 2]
-                    bx_, bz_ = win_b[r, 0, fj, 0], win_b[r, 0, fj, 2]
+                if fs >= 0:
+                    ax_, az_ = win_a[g, 0, fs, 0], win_a[g, 0, fs, 2]
+                    bx_, bz_ = win_b[r, 0, fs, 0], win_b[r, 0, fs, 2]
                 pout[g, d, 0] = bc
                 pout[g, d, 1] = bs
                 pout[g, d, 2] = ax_ - (bc * bx_ + bs * bz_)
@@ -377,7 +393,7 @@ def attach_entries(graph, config=None) -> dict:
                                                   "RightAnkle", "lfoot", "rfoot")
                          if sk.has(nm)][:2], np.int64)
         k, dist, place = _best_entries(win_a, calm, win_b, off, w, float(config.entry_threshold),
-                                       feet)
+                                       feet, float(config.entry_foot_slack))
     else:
         k = np.zeros((TF, 0), np.int16)
         dist = np.zeros((TF, 0), np.float32)

@@ -22,8 +22,9 @@ Blend safety: during the entry blend the body is between the continuation
 and the run-up; the kernels see only the run-up.  A candidate is dropped
 when an attack sphere whose time falls inside the blend comes within the
 body's reach (``reach`` m around the vertical through the root, plus the
-distance between the two roots and the clearance) of the character: then
-neither pose can be near it, nor anything between them.
+distance between the two roots, the clearance and :data:`BLEND_MARGIN` for
+the support-foot correction) of the character: then neither pose can be
+near it, nor anything between them.
 """
 from __future__ import annotations
 
@@ -33,6 +34,10 @@ import numba as nb
 import numpy as np
 
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+
+#: metres added to the blend screen: synthesis moves the root during a blend to keep the
+#: support foot planted (:func:`dodge.search.synth.sample_segments`), by less than this
+BLEND_MARGIN = 0.3
 
 
 @nb.njit(cache=True, inline="always")
@@ -321,7 +326,7 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
         rb = fo[runup_edge[r]] + runup_frame[r]
         bx, bz = _apply(_compose_pl(pd, rp), frame_root[rb, 0], frame_root[rb, 2])
         sep = math.sqrt((ax - bx) ** 2 + (az - bz) ** 2)
-        lim = reach + sep + clearance
+        lim = reach + sep + clearance + BLEND_MARGIN
         for a in range(att_off[i], att_off[i + 1]):
             ta = att[a, 4]
             if ta < tau - 1e-9 or ta > tau + blend_s + 1e-9:

@@ -22,7 +22,11 @@ def sample_segments(graph, seg, times, with_translations=False):
     the continuation into the run-up; over the following ``blend_s`` seconds
     the pose blends from the continuation (its segment played on) to the
     run-up with Kovar's ease-in/out weights: root positions (and per-joint
-    translations) linearly, joint rotations by slerp.
+    translations) linearly, joint rotations by slerp.  The support foot (the
+    lower foot of the continuation at ``entry_t``) is kept planted through the
+    blend: the root moves horizontally so that the blended pose's foot is where
+    the two motions' feet are (both stand on it: the entry's alignment put the
+    run-up's foot on the continuation's).
     """
     times = np.asarray(times, np.float64)
     root, rot, trans = _sample(graph, seg, times)
@@ -34,15 +38,48 @@ def sample_segments(graph, seg, times, with_translations=False):
             tb = times[inb]
             cont = {k: np.asarray(seg[k])[j - 1:j] for k in ("edge", "t0", "f0", "rate", "place")}
             ra, qa, ta = _sample(graph, cont, tb)
+            rb, qb = root[inb].copy(), rot[inb].copy()
+            tbb = None if trans is None else trans[inb].copy()
             u = (tb - t_e) / b
             wa = 2 * u ** 3 - 3 * u ** 2 + 1          # weight of the continuation
-            root[inb] = wa[:, None] * ra + (1 - wa)[:, None] * root[inb]
-            rot[inb] = Q.slerp(qa, rot[inb], (1 - wa)[:, None])
+            rc = wa[:, None] * ra + (1 - wa)[:, None] * rb
+            qc = Q.slerp(qa, qb, (1 - wa)[:, None])
+            tc = None if trans is None else wa[:, None, None] * ta + (1 - wa)[:, None, None] * tbb
+            rc = _plant_support_foot(graph, cont, t_e, wa, (ra, qa, ta), (rb, qb, tbb),
+                                     (rc, qc, tc))
+            root[inb], rot[inb] = rc, qc
             if trans is not None:
-                trans[inb] = wa[:, None, None] * ta + (1 - wa)[:, None, None] * trans[inb]
+                trans[inb] = tc
     if with_translations:
         return root, rot, trans
     return root, rot
+
+
+_FEET = ("LeftFoot", "RightFoot", "LeftAnkle", "RightAnkle", "lfoot", "rfoot")
+
+
+def _plant_support_foot(graph, cont, t_e, wa, pose_a, pose_b, pose_c):
+    """The blended root ``(T, 3)`` moved horizontally so the support foot stays put."""
+    from ..motion.skeleton import forward_kinematics
+    sk = graph.skeleton
+    feet = [sk.index(n) for n in _FEET if sk.has(n)][:2]
+    if not feet:
+        return pose_c[0]
+    r0, q0, t0 = _sample(graph, cont, np.array([t_e]))
+    p0 = forward_kinematics(sk, r0, q0, t0)[0][0]
+    f = feet[int(np.argmin(p0[feet, 1]))]
+    fa = forward_kinematics(sk, *pose_a)[0][:, f]
+    fb = forward_kinematics(sk, *pose_b)[0][:, f]
+    fc = forward_kinematics(sk, *pose_c)[0][:, f]
+    from .reactive import BLEND_MARGIN
+    want = wa[:, None] * fa + (1 - wa)[:, None] * fb
+    d = np.stack([want[:, 0] - fc[:, 0], want[:, 2] - fc[:, 2]], axis=-1)
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    d *= np.minimum(1.0, BLEND_MARGIN / np.maximum(n, 1e-12))   # the search allowed for this
+    out = np.array(pose_c[0], np.float64, copy=True)
+    out[:, 0] += d[:, 0]
+    out[:, 2] += d[:, 1]
+    return out
 
 
 def _sample(graph, seg, times):
