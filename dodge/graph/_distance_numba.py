@@ -19,80 +19,91 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(inline="always")
-def _finish_row(axx, axz, ayy, xa, za, c, mxb, mzb, cb, inv_w, orow):  # pragma: no cover
-    for j in range(orow.shape[0]):
-        p = axx[j] - (xa * mxb[j] + za * mzb[j]) * inv_w
-        q = axz[j] - (xa * mzb[j] - za * mxb[j]) * inv_w
-        d = c + cb[j] - 2.0 * ayy[j] - 2.0 * np.sqrt(p * p + q * q)
-        orow[j] = np.float32(np.sqrt(max(d, 0.0) * inv_w))
-
-
-@njit(inline="always")
-def _direct_row(s, wk, i, acc, NB):  # pragma: no cover
-    """``acc[j] = sum_k wk[k] s[i+k, j+k]`` (the diagonal window sum, term by term)."""
-    for j in range(NB):
-        acc[j] = 0.0
-    for k in range(wk.shape[0]):
-        w = wk[k]
-        r = s[i + k]
-        for j in range(NB):
-            acc[j] += w * r[j + k]
-
-
-@njit(inline="always")
-def _roll_row(s, w, K, i, old, new, NB):  # pragma: no cover
-    """Uniform weights ``w``: window ``(i, j)`` = window ``(i-1, j-1)`` + the frame
-    pair entering - the frame pair leaving; column 0 directly."""
-    acc = 0.0
-    for k in range(K):
-        acc += w * s[i + k, k]
-    new[0] = acc
-    add = s[i + K - 1]
-    sub = s[i - 1]
-    for j in range(1, NB):
-        new[j] = old[j - 1] + (w * add[j + K - 1] - w * sub[j - 1])
-
-
 @njit(nogil=True, cache=True)
-def window_combine(sxx, sxz, syy, wk, uniform, mxa, mza, ca, mxb, mzb, cb, inv_w,
-                   out, group):  # pragma: no cover - compiled
-    """Window the cross sums along diagonals and finish Kovar's closed form.
+def window_rows(s2, syy, wk, uniform, direct_first, row0, group, carry, mxa, mza, ca, mxb,
+                mzb, cb, inv_w, out):  # pragma: no cover - compiled
+    """Window the cross sums along diagonals, O(1) per window pair, and finish
+    Kovar's closed form, for ``n = out.shape[0]`` consecutive rows.
 
-    ``sxx, sxz, syy (NA+K-1, NB+K-1)`` float64 cross sums of the frame pairs
-    (``Sxx[a,b] = sum_j wj (xa xb + za zb)``, ``Sxz[a,b] = sum_j wj (xa zb - za xb)``,
-    ``Syy[a,b] = sum_j wj ya yb``, from BLAS matrix products);
-    ``wk (K,)`` window weights (``uniform``: all equal, which allows the
-    rolling update); ``mxa, mza, ca (NA,)`` and ``mxb, mzb, cb (NB,)`` float64
-    windowed first moments and centred squared norms (``distance._Prepared``);
-    ``inv_w`` = 1 / total weight.  Writes the RMS distance in metres to
-    ``out (NA, NB)`` float32.  Rows go in groups of ``group``: the first row
-    of a group is summed term by term, the others (uniform weights only) by
-    the rolling update, so rounding never accumulates over more than
-    ``group`` rows.  Serial and ``nogil``: the caller runs one call per
-    thread on separate row strips (see ``distance._numba_backend``).
+    ``s2 (n+K, 2*MB)`` float64 holds, per frame row, ``Sxx`` in columns
+    ``[0, MB)`` and ``Sxz`` in ``[MB, 2 MB)``; ``syy (n+K, MB)`` holds ``Syy``
+    (``MB = NB + K - 1``).  Buffer row ``b`` is frame row ``f0 - 1 + b``
+    where ``f0`` is the first output row's window start: output row ``r``
+    sums buffer rows ``r+1 .. r+K`` and, rolling, adds row ``r+K`` and drops
+    row ``r``.  With uniform weights ``wk`` the window sums roll along each
+    diagonal (``U[i, j] = U[i-1, j-1] + S[i+K-1, j+K-1] - S[i-1, j-1]``,
+    float64), re-anchored by a direct ``K``-term row where ``(row0 + r) % group
+    == 0``, on the first row when ``direct_first`` and in column 0; otherwise every row
+    is summed directly (O(K)).  ``carry (3, NB)`` float64 holds the unweighted
+    window sums ``Uxx, Uxz, Uyy`` of the row before the first (read when not
+    ``direct_first``) and gets those of the last row (uniform weights only).
+    ``mxa, mza, ca (n,)``, ``mxb, mzb, cb (NB,)``, ``inv_w``: as in
+    ``distance._Prepared``.  Writes ``out (n, NB)`` float32 RMS metres.
     """
-    NA, NB = out.shape
+    n, NB = out.shape
     K = wk.shape[0]
+    MB = NB + K - 1
     w = wk[0]
-    for g in range((NA + group - 1) // group):
-        i0 = g * group
-        i1 = min(NA, i0 + group)
-        bx = np.empty((2, NB))
-        bz = np.empty((2, NB))
-        by = np.empty((2, NB))
-        for i in range(i0, i1):
-            cur = (i - i0) % 2
-            if i == i0 or not uniform:
-                _direct_row(sxx, wk, i, bx[cur], NB)
-                _direct_row(sxz, wk, i, bz[cur], NB)
-                _direct_row(syy, wk, i, by[cur], NB)
-            else:
-                _roll_row(sxx, w, K, i, bx[1 - cur], bx[cur], NB)
-                _roll_row(sxz, w, K, i, bz[1 - cur], bz[cur], NB)
-                _roll_row(syy, w, K, i, by[1 - cur], by[cur], NB)
-            _finish_row(bx[cur], bz[cur], by[cur], mxa[i], mza[i], ca[i], mxb, mzb, cb,
-                        inv_w, out[i])
+    cur = np.empty((3, NB))
+    prev = np.empty((3, NB))
+    if not direct_first:
+        prev[:, :] = carry
+    for r in range(n):
+        if (not uniform) or (r == 0 and direct_first) or (row0 + r) % group == 0:
+            # direct: all K terms (weighted when not uniform; then finish with w = 1)
+            for j in range(NB):
+                cur[0, j] = 0.0
+                cur[1, j] = 0.0
+                cur[2, j] = 0.0
+            for k in range(K):
+                wt = 1.0 if uniform else wk[k]
+                rx = s2[r + 1 + k]
+                ry = syy[r + 1 + k]
+                for j in range(NB):
+                    cur[0, j] += wt * rx[j + k]
+                    cur[1, j] += wt * rx[MB + j + k]
+                    cur[2, j] += wt * ry[j + k]
+        else:
+            ax = s2[r + K]
+            sx = s2[r]
+            ay = syy[r + K]
+            sy = syy[r]
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for k in range(K):  # column 0 starts a diagonal: direct
+                a0 += s2[r + 1 + k, k]
+                a1 += s2[r + 1 + k, MB + k]
+                a2 += syy[r + 1 + k, k]
+            cur[0, 0] = a0
+            cur[1, 0] = a1
+            cur[2, 0] = a2
+            p0 = prev[0]
+            p1 = prev[1]
+            p2 = prev[2]
+            c0 = cur[0]
+            c1 = cur[1]
+            c2 = cur[2]
+            for j in range(1, NB):
+                c0[j] = p0[j - 1] + (ax[j + K - 1] - sx[j - 1])
+                c1[j] = p1[j - 1] + (ax[MB + j + K - 1] - sx[MB + j - 1])
+                c2[j] = p2[j - 1] + (ay[j + K - 1] - sy[j - 1])
+        ww = w if uniform else 1.0
+        xa = mxa[r]
+        za = mza[r]
+        cr = ca[r]
+        orow = out[r]
+        u0 = cur[0]
+        u1 = cur[1]
+        u2 = cur[2]
+        for j in range(NB):
+            p = ww * u0[j] - (xa * mxb[j] + za * mzb[j]) * inv_w
+            q = ww * u1[j] - (xa * mzb[j] - za * mxb[j]) * inv_w
+            d = cr + cb[j] - 2.0 * ww * u2[j] - 2.0 * np.sqrt(p * p + q * q)
+            orow[j] = np.float32(np.sqrt(max(d, 0.0) * inv_w))
+        cur, prev = prev, cur
+    if uniform and n > 0:
+        carry[:, :] = prev
 
 
 @njit(parallel=True, cache=True)
@@ -181,8 +192,68 @@ def select_candidates(D, ro, co, nr, nc, thr, oka, okb, same, diag, K):  # pragm
     return ii, jj
 
 
-_STRIP = 128  # output rows per numba call: bounds the float64 cross-sum buffers
-_GROUP = 16   # rows per rolling group in the numba windowing (see window_combine)
+@njit(cache=True)
+def select_global(D, ro, co, nr, nc, thr, oka, okb, clipa, clipb, diag, K):  # pragma: no cover
+    """Entries of the core ``D[ro:ro+nr, co:co+nc]`` of a library tile that may
+    be transitions: ``< thr``, ``oka[u]`` and ``okb[v]`` allowed, and within one
+    clip (``clipa[u] == clipb[v]``) ``|u - v + diag| >= K``.  Returns their
+    ``(rows, cols)`` in ``D``'s coordinates, int64."""
+    cnt = 0
+    for u in range(nr):
+        if not oka[u]:
+            continue
+        row = D[ro + u]
+        for v in range(nc):
+            if row[co + v] < thr and okb[v] and not (clipa[u] == clipb[v]
+                                                    and abs(u - v + diag) < K):
+                cnt += 1
+    ii = np.empty(cnt, np.int64)
+    jj = np.empty(cnt, np.int64)
+    c = 0
+    for u in range(nr):
+        if not oka[u]:
+            continue
+        row = D[ro + u]
+        for v in range(nc):
+            if row[co + v] < thr and okb[v] and not (clipa[u] == clipb[v]
+                                                    and abs(u - v + diag) < K):
+                ii[c] = ro + u
+                jj[c] = co + v
+                c += 1
+    return ii, jj
+
+
+@njit(parallel=True, cache=True)
+def local_minima_bounded(D, ii, jj, rlo, rhi, clo, chi, out):  # pragma: no cover - compiled
+    """For each candidate ``c``: is ``D[ii[c], jj[c]]`` <= every value of
+    ``D[rlo[c]:rhi[c]+1, clo[c]:chi[c]+1]``?  Scans the box row by row and
+    stops at the first smaller value, after a look at the 3 x 3 neighbours
+    first (most candidates fail there); writes ``out (P,)`` bool."""
+    for c in prange(ii.shape[0]):
+        i = ii[c]
+        j = jj[c]
+        v = D[i, j]
+        ok = True
+        for r in range(max(rlo[c], i - 1), min(rhi[c], i + 1) + 1):
+            for q in range(max(clo[c], j - 1), min(chi[c], j + 1) + 1):
+                if D[r, q] < v:
+                    ok = False
+        if not ok:
+            out[c] = False
+            continue
+        for r in range(rlo[c], rhi[c] + 1):
+            row = D[r]
+            for q in range(clo[c], chi[c] + 1):
+                if row[q] < v:
+                    ok = False
+                    break
+            if not ok:
+                break
+        out[c] = ok
+
+
+_STRIP = 64     # output rows per BLAS call (the cross-sum buffers are (_STRIP + K) rows)
+_GROUP = 1024   # rows between direct re-anchors of the rolling window sums
 
 
 def _blas_this_thread_single() -> None:
@@ -214,11 +285,15 @@ def run(p) -> np.ndarray:
     """The ``"numba"`` back end on a ``distance._Prepared`` block ``p``; returns
     ``p.shape`` float32 RMS metres.
 
-    Per strip of rows, cross sums by BLAS then one ``nogil`` numba
-    kernel (diagonal window sums + closed form); strips run on a pool of
-    ``numba.get_num_threads()`` Python threads.  (BLAS and a ``prange``
-    kernel in turn fight over the cores, OpenBLAS threads spin after each
-    call; so each worker asks OpenBLAS for one thread, for itself only.)"""
+    The rows are cut into one contiguous range per worker thread
+    (``numba.get_num_threads()``).  A worker walks its range in strips of
+    ``_STRIP`` rows: BLAS computes the cross sums of each frame row once (the
+    last ``K`` rows of a strip's buffer are carried to the next one, so no
+    frame row is multiplied twice), then one ``nogil`` numba call
+    (:func:`window_rows`) rolls the window sums down the diagonals and
+    finishes the closed form.  (BLAS and a ``prange`` kernel in turn fight
+    over the cores, OpenBLAS threads spin after each call; so each worker
+    asks OpenBLAS for one thread, for itself only.)"""
     import numba
     NA, NB = p.shape
     K = p.K
@@ -226,23 +301,32 @@ def run(p) -> np.ndarray:
     if NA == 0 or NB == 0:
         return out
     uniform = bool(np.all(p.wk == p.wk[0]))
-    starts = list(range(0, NA, _STRIP))
-    n_workers = max(1, min(numba.get_num_threads(), len(starts)))
+    MB = NB + K - 1
+    RXZ = np.ascontiguousarray(np.concatenate([p.RX, p.RZ], axis=1))  # (2J, 2 MB)
+    n_workers = max(1, min(numba.get_num_threads(), -(-NA // _STRIP)))
+    bounds = [NA * w // n_workers for w in range(n_workers + 1)]
 
     def work(w):
         if n_workers > 1:
             _blas_this_thread_single()
-        rows = min(NA, _STRIP) + K - 1
-        sxx, sxz, syy = (np.empty((rows, NB + K - 1)) for _ in range(3))
-        for s in starts[w::n_workers]:
-            e = min(NA, s + _STRIP)
-            m = e - s + K - 1
-            np.matmul(p.LA[s:s + m], p.RX, out=sxx[:m])
-            np.matmul(p.LA[s:s + m], p.RZ, out=sxz[:m])
-            np.matmul(p.LY[s:s + m], p.RY, out=syy[:m])
-            window_combine(sxx[:m], sxz[:m], syy[:m], p.wk, uniform, p.mxa[s:e],
-                           p.mza[s:e], p.ca[s:e], p.mxb, p.mzb, p.cb, p.inv_w,
-                           out[s:e], _GROUP)
+        r0, r1 = bounds[w], bounds[w + 1]
+        s2 = np.empty((_STRIP + K, 2 * MB))
+        syy = np.empty((_STRIP + K, MB))
+        carry = np.zeros((3, NB))
+        for s in range(r0, r1, _STRIP):
+            e = min(r1, s + _STRIP)
+            n = e - s
+            if s == r0:  # buffer row b = frame row s - 1 + b; row 0 unused
+                np.matmul(p.LA[s:e + K - 1], RXZ, out=s2[1:n + K])
+                np.matmul(p.LY[s:e + K - 1], p.RY, out=syy[1:n + K])
+            else:        # keep the last K frame rows, add the strip's new ones
+                s2[:K] = s2[_STRIP:_STRIP + K]
+                syy[:K] = syy[_STRIP:_STRIP + K]
+                np.matmul(p.LA[s + K - 1:e + K - 1], RXZ, out=s2[K:n + K])
+                np.matmul(p.LY[s + K - 1:e + K - 1], p.RY, out=syy[K:n + K])
+            window_rows(s2[:n + K], syy[:n + K], p.wk, uniform, s == r0, s - r0, _GROUP, carry,
+                        p.mxa[s:e], p.mza[s:e], p.ca[s:e], p.mxb, p.mzb, p.cb, p.inv_w,
+                        out[s:e])
 
     if n_workers == 1:
         work(0)

@@ -52,7 +52,8 @@ from .distance import (
     window_frames,
 )
 
-__all__ = ["TransitionConfig", "Transitions", "allowed_windows", "find_transitions"]
+__all__ = ["TransitionConfig", "Transitions", "allowed_windows", "find_transitions",
+           "find_transitions_pairwise"]
 
 WINDOW_WEIGHTS = ("uniform", "taper")
 
@@ -208,24 +209,8 @@ def _check_clips(positions_list):
     return clips, J
 
 
-def find_transitions(positions_list, fps: float, config: TransitionConfig | None = None
-                     ) -> Transitions:
-    """Transition candidates between all ordered clip pairs (module docstring).
-
-    Parameters
-    ----------
-    positions_list : list of (F_c, J, 3) float arrays, metres, world frame
-        Joint positions of each clip (one skeleton, same joint order).
-    fps : float
-        Frame rate shared by the clips.
-    config : TransitionConfig, optional
-
-    Returns
-    -------
-    Transitions
-    """
-    cfg = TransitionConfig() if config is None else config
-    t_all = time.perf_counter()
+def _setup(positions_list, fps, cfg):
+    """Checked clips, ``K``, ``n``, ``wj``, ``wk`` and the allowed windows per clip."""
     clips, J = _check_clips(positions_list)
     K = cfg.window_frames(fps)
     n = K if cfg.neighbourhood is None else int(cfg.neighbourhood)
@@ -243,8 +228,101 @@ def find_transitions(positions_list, fps: float, config: TransitionConfig | None
                                  f"has {p.shape[0]} frames")
     ok = [allowed_windows(None if cfg.exclude is None else cfg.exclude[c], p.shape[0], K)
           for c, p in enumerate(clips)]
-    st = {"pairs_evaluated": 0, "pairs_core": 0, "blocks": 0, "candidates": 0, "kept": 0,
-              "seconds_distance": 0.0, "seconds_minima": 0.0, "seconds_align": 0.0}
+    return clips, J, K, n, wj, wk, ok
+
+
+def _new_stats():
+    return {"pairs_evaluated": 0, "pairs_core": 0, "blocks": 0, "candidates": 0, "kept": 0,
+            "seconds_distance": 0.0, "seconds_minima": 0.0, "seconds_align": 0.0}
+
+
+def find_transitions(positions_list, fps: float, config: TransitionConfig | None = None, *,
+                     scheduler=None) -> Transitions:
+    """Transition candidates between all ordered clip pairs (module docstring).
+
+    The clips become one :class:`dodge.graph.library.FrameLibrary`; its
+    window-pair matrix is computed in tiles of ``config.block`` window starts
+    (on and above the diagonal: the distance is symmetric), each reduced to
+    its local minima as soon as it is made (:func:`dodge.graph.library.tile_minima`),
+    so memory stays bounded whatever the number of frames.
+
+    Parameters
+    ----------
+    positions_list : list of (F_c, J, 3) float arrays, metres, world frame
+        Joint positions of each clip (one skeleton, same joint order).
+    fps : float
+        Frame rate shared by the clips.
+    config : TransitionConfig, optional
+    scheduler : None, str or dask.distributed.Client, optional
+        ``None``: tiles run here.  Otherwise the tiles run on that Dask
+        cluster (a scheduler address or a client;
+        :func:`dodge.graph.cluster.map_tiles`); the result is the same.
+
+    Returns
+    -------
+    Transitions
+        ``stats`` also has ``seconds_tiles`` (wall time of the tile scan;
+        ``seconds_distance`` and ``seconds_minima`` are summed over tiles, on
+        the workers when a scheduler is given).
+    """
+    from .library import FrameLibrary, tile_minima, tiles
+
+    cfg = TransitionConfig() if config is None else config
+    t_all = time.perf_counter()
+    clips, J, K, n, wj, wk, ok = _setup(positions_list, fps, cfg)
+    st = _new_stats()
+    lib = FrameLibrary(clips, K, np.ones(J) if wj is None else wj, wk, ok)
+    st["pairs_core"] = lib.window_pairs()
+    tl = tiles(lib.G, cfg.block)
+    st["blocks"] = len(tl)
+    t = time.perf_counter()
+    if scheduler is None:
+        parts = [tile_minima(lib, tile, n, cfg.threshold, cfg.backend) for tile in tl]
+    else:
+        from .cluster import map_tiles
+        parts = map_tiles(scheduler, lib, tl, n, cfg.threshold, cfg.backend)
+    st["seconds_tiles"] = time.perf_counter() - t
+    found = _found_from_global(lib, parts, st)
+    t = time.perf_counter()
+    out = _assemble(found, clips, K, wj, wk)
+    st["seconds_align"] = time.perf_counter() - t
+    st["kept"] = len(out[0])
+    st["seconds_total"] = time.perf_counter() - t_all
+    return Transitions(*out, K=K, stats=st)
+
+
+def _found_from_global(lib, parts, st):
+    """Tile results (global windows) -> ``[(a, b, i, j, dist), ...]`` per clip pair."""
+    gi = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
+    gj = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.int64)
+    d = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.float32)
+    for p in parts:
+        for k in ("pairs_evaluated", "candidates", "seconds_distance", "seconds_minima"):
+            st[k] += p[3][k]
+    if gi.size == 0:
+        return []
+    a, i = lib.local(gi)
+    b, j = lib.local(gj)
+    found = []
+    key = a * (len(lib.start)) + b
+    order = np.argsort(key, kind="stable")
+    key, a, b, i, j, d = key[order], a[order], b[order], i[order], j[order], d[order]
+    cuts = np.flatnonzero(np.diff(key)) + 1
+    for s, e in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [key.size]])):
+        found.append((int(a[s]), int(b[s]), i[s:e], j[s:e], d[s:e]))
+    return found
+
+
+def find_transitions_pairwise(positions_list, fps: float,
+                              config: TransitionConfig | None = None) -> Transitions:
+    """The clip-pair by clip-pair scan (before issue 14): one block of
+    ``config.block`` window starts at a time per ordered clip pair, each with
+    its ``±n`` margin.  Same result as :func:`find_transitions` (tested); kept
+    as its independent check and for the benchmark."""
+    cfg = TransitionConfig() if config is None else config
+    t_all = time.perf_counter()
+    clips, J, K, n, wj, wk, ok = _setup(positions_list, fps, cfg)
+    st = _new_stats()
     found = []
     for a, A in enumerate(clips):
         for b, B in enumerate(clips):
