@@ -43,31 +43,35 @@ def window_rows(s2, syy, wk, uniform, direct_first, row0, group, carry, mxa, mza
     n, NB = out.shape
     K = wk.shape[0]
     MB = NB + K - 1
-    w = wk[0]
     cur = np.empty((3, NB))
     prev = np.empty((3, NB))
     if not direct_first:
         prev[:, :] = carry
     for r in range(n):
+        ww = wk[0] if uniform else 1.0
+        xa = mxa[r]
+        za = mza[r]
+        cr = ca[r]
+        orow = out[r]
+        c0 = cur[0]
+        c1 = cur[1]
+        c2 = cur[2]
         if (not uniform) or (r == 0 and direct_first) or (row0 + r) % group == 0:
-            # direct: all K terms (weighted when not uniform; then finish with w = 1)
+            # direct: all K terms (weighted when not uniform; then finish with ww = 1)
             for j in range(NB):
-                cur[0, j] = 0.0
-                cur[1, j] = 0.0
-                cur[2, j] = 0.0
+                c0[j] = 0.0
+                c1[j] = 0.0
+                c2[j] = 0.0
             for k in range(K):
                 wt = 1.0 if uniform else wk[k]
                 rx = s2[r + 1 + k]
                 ry = syy[r + 1 + k]
                 for j in range(NB):
-                    cur[0, j] += wt * rx[j + k]
-                    cur[1, j] += wt * rx[MB + j + k]
-                    cur[2, j] += wt * ry[j + k]
+                    c0[j] += wt * rx[j + k]
+                    c1[j] += wt * rx[MB + j + k]
+                    c2[j] += wt * ry[j + k]
+            j1 = 0
         else:
-            ax = s2[r + K]
-            sx = s2[r]
-            ay = syy[r + K]
-            sy = syy[r]
             a0 = 0.0
             a1 = 0.0
             a2 = 0.0
@@ -75,35 +79,46 @@ def window_rows(s2, syy, wk, uniform, direct_first, row0, group, carry, mxa, mza
                 a0 += s2[r + 1 + k, k]
                 a1 += s2[r + 1 + k, MB + k]
                 a2 += syy[r + 1 + k, k]
-            cur[0, 0] = a0
-            cur[1, 0] = a1
-            cur[2, 0] = a2
+            c0[0] = a0
+            c1[0] = a1
+            c2[0] = a2
+            _finish(c0, c1, c2, ww, xa, za, cr, mxb, mzb, cb, inv_w, orow, 0, 1)
+            # rolling along the diagonals, fused with the closed form
+            ax = s2[r + K, K - 1:]
+            bx = s2[r + K, MB + K - 1:]
+            sx = s2[r]
+            tx = s2[r, MB:]
+            ay = syy[r + K, K - 1:]
+            sy = syy[r]
             p0 = prev[0]
             p1 = prev[1]
             p2 = prev[2]
-            c0 = cur[0]
-            c1 = cur[1]
-            c2 = cur[2]
             for j in range(1, NB):
-                c0[j] = p0[j - 1] + (ax[j + K - 1] - sx[j - 1])
-                c1[j] = p1[j - 1] + (ax[MB + j + K - 1] - sx[MB + j - 1])
-                c2[j] = p2[j - 1] + (ay[j + K - 1] - sy[j - 1])
-        ww = w if uniform else 1.0
-        xa = mxa[r]
-        za = mza[r]
-        cr = ca[r]
-        orow = out[r]
-        u0 = cur[0]
-        u1 = cur[1]
-        u2 = cur[2]
-        for j in range(NB):
-            p = ww * u0[j] - (xa * mxb[j] + za * mzb[j]) * inv_w
-            q = ww * u1[j] - (xa * mzb[j] - za * mxb[j]) * inv_w
-            d = cr + cb[j] - 2.0 * ww * u2[j] - 2.0 * np.sqrt(p * p + q * q)
-            orow[j] = np.float32(np.sqrt(max(d, 0.0) * inv_w))
+                u0 = p0[j - 1] + (ax[j] - sx[j - 1])
+                u1 = p1[j - 1] + (bx[j] - tx[j - 1])
+                u2 = p2[j - 1] + (ay[j] - sy[j - 1])
+                c0[j] = u0
+                c1[j] = u1
+                c2[j] = u2
+                p = ww * u0 - (xa * mxb[j] + za * mzb[j]) * inv_w
+                q = ww * u1 - (xa * mzb[j] - za * mxb[j]) * inv_w
+                d = cr + cb[j] - 2.0 * ww * u2 - 2.0 * np.sqrt(p * p + q * q)
+                orow[j] = np.sqrt(np.float32(max(d, 0.0) * inv_w))
+            j1 = NB
+        _finish(c0, c1, c2, ww, xa, za, cr, mxb, mzb, cb, inv_w, orow, j1, NB)
         cur, prev = prev, cur
     if uniform and n > 0:
         carry[:, :] = prev
+
+
+@njit(inline="always")
+def _finish(u0, u1, u2, ww, xa, za, cr, mxb, mzb, cb, inv_w, orow, j0, j1):  # pragma: no cover
+    """Kovar's closed form on window sums ``u0, u1, u2`` (``Uxx, Uxz, Uyy``)."""
+    for j in range(j0, j1):
+        p = ww * u0[j] - (xa * mxb[j] + za * mzb[j]) * inv_w
+        q = ww * u1[j] - (xa * mzb[j] - za * mxb[j]) * inv_w
+        d = cr + cb[j] - 2.0 * ww * u2[j] - 2.0 * np.sqrt(p * p + q * q)
+        orow[j] = np.sqrt(np.float32(max(d, 0.0) * inv_w))
 
 
 @njit(parallel=True, cache=True)
@@ -193,34 +208,55 @@ def select_candidates(D, ro, co, nr, nc, thr, oka, okb, same, diag, K):  # pragm
 
 
 @njit(cache=True)
-def select_global(D, ro, co, nr, nc, thr, oka, okb, clipa, clipb, diag, K):  # pragma: no cover
+def select_global(D, ro, co, nr, nc, thr, oka, okb, clipa, clipb, diag, K, rlo, rhi, clo,
+                  chi):  # pragma: no cover - compiled
     """Entries of the core ``D[ro:ro+nr, co:co+nc]`` of a library tile that may
-    be transitions: ``< thr``, ``oka[u]`` and ``okb[v]`` allowed, and within one
-    clip (``clipa[u] == clipb[v]``) ``|u - v + diag| >= K``.  Returns their
-    ``(rows, cols)`` in ``D``'s coordinates, int64."""
-    cnt = 0
-    for u in range(nr):
-        if not oka[u]:
-            continue
-        row = D[ro + u]
-        for v in range(nc):
-            if row[co + v] < thr and okb[v] and not (clipa[u] == clipb[v]
-                                                    and abs(u - v + diag) < K):
-                cnt += 1
-    ii = np.empty(cnt, np.int64)
-    jj = np.empty(cnt, np.int64)
-    c = 0
-    for u in range(nr):
-        if not oka[u]:
-            continue
-        row = D[ro + u]
-        for v in range(nc):
-            if row[co + v] < thr and okb[v] and not (clipa[u] == clipb[v]
-                                                    and abs(u - v + diag) < K):
-                ii[c] = ro + u
-                jj[c] = co + v
-                c += 1
-    return ii, jj
+    be transitions: ``< thr``, ``oka[u]`` and ``okb[v]`` allowed, within one
+    clip (``clipa[u] == clipb[v]``) ``|u - v + diag| >= K``, and not larger
+    than any of their 3 x 3 neighbours.  ``rlo, rhi (R,)`` / ``clo, chi (C,)``:
+    per row / column of ``D`` the first and last row / column of its clip
+    (``D`` coordinates), which bound every neighbourhood.  Returns the
+    ``(rows, cols)`` in ``D``'s coordinates, int64 (one pass into a buffer
+    of ``nr * nc / 64 + 64``; a second pass only when that overflows)."""
+    cap = nr * nc // 64 + 64
+    ii = np.empty(cap, np.int64)
+    jj = np.empty(cap, np.int64)
+    for stage in range(2):
+        c = 0
+        for r in range(ro, ro + nr):
+            u = r - ro
+            if not oka[u]:
+                continue
+            row = D[r]
+            r_lo = max(rlo[r], r - 1)
+            r_hi = min(rhi[r], r + 1)
+            for q in range(co, co + nc):
+                v = row[q]
+                if not v < thr:
+                    continue
+                w = q - co
+                if not okb[w]:
+                    continue
+                if clipa[u] == clipb[w] and abs(u - w + diag) < K:
+                    continue
+                ok = True
+                q_lo = max(clo[q], q - 1)
+                q_hi = min(chi[q], q + 1)
+                for rr in range(r_lo, r_hi + 1):
+                    for qq in range(q_lo, q_hi + 1):
+                        if D[rr, qq] < v:
+                            ok = False
+                if ok:
+                    if c < cap:
+                        ii[c] = r
+                        jj[c] = q
+                    c += 1
+        if c <= cap:
+            break
+        cap = c
+        ii = np.empty(cap, np.int64)
+        jj = np.empty(cap, np.int64)
+    return ii[:c].copy(), jj[:c].copy()
 
 
 @njit(parallel=True, cache=True)

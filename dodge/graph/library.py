@@ -211,7 +211,8 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
     dist : (P,) float32, metres
     stats : dict
         ``pairs_evaluated`` (computed, halo and invalid windows included) and
-        ``candidates`` (below threshold and allowed, before the minimum test),
+        ``candidates`` (below threshold, allowed and minimal among their 3 x 3
+        neighbours, before the whole neighbourhood is tested),
         ``seconds_distance`` and ``seconds_minima`` (this tile's wall time).
     """
     r0, r1, c0, c1 = tile
@@ -221,20 +222,24 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
     t = time.perf_counter()
     D = lib.distance((er0, er1), (ec0, ec1), backend)
     t1 = time.perf_counter()
+    # per row / column of D: the first and last window of its clip (D coordinates)
+    rlo = np.maximum(lib.lo[er0:er1] - er0, 0)
+    rhi = np.minimum(lib.hi[er0:er1] - er0, er1 - er0 - 1)
+    clo = np.maximum(lib.lo[ec0:ec1] - ec0, 0)
+    chi = np.minimum(lib.hi[ec0:ec1] - ec0, ec1 - ec0 - 1)
     ci, cj = nb.select_global(D, r0 - er0, c0 - ec0, r1 - r0, c1 - c0, np.float32(threshold),
                               lib.ok[r0:r1], lib.ok[c0:c1], lib.clip[r0:r1], lib.clip[c0:c1],
-                              r0 - c0, lib.K)
+                              r0 - c0, lib.K, rlo, rhi, clo, chi)
     st = {"pairs_evaluated": int(D.size), "candidates": int(ci.size),
           "seconds_distance": t1 - t}
     if ci.size:
-        # neighbourhood bounds: ±n, clipped to the candidate's clips (D coordinates)
-        gi, gj = ci + er0, cj + ec0
-        rlo = np.maximum(gi - n, lib.lo[gi]) - er0
-        rhi = np.minimum(gi + n, lib.hi[gi]) - er0
-        clo = np.maximum(gj - n, lib.lo[gj]) - ec0
-        chi = np.minimum(gj + n, lib.hi[gj]) - ec0
+        # the whole neighbourhood: ±n, clipped to the candidate's clips
+        bl = np.maximum(ci - n, rlo[ci])
+        bh = np.minimum(ci + n, rhi[ci])
+        cl = np.maximum(cj - n, clo[cj])
+        ch = np.minimum(cj + n, chi[cj])
         is_min = np.empty(ci.size, np.bool_)
-        nb.local_minima_bounded(D, ci, cj, rlo, rhi, clo, chi, is_min)
+        nb.local_minima_bounded(D, ci, cj, bl, bh, cl, ch, is_min)
         ci, cj = ci[is_min], cj[is_min]
     gi, gj, d = ci + er0, cj + ec0, D[ci, cj]
     st["seconds_minima"] = time.perf_counter() - t1
