@@ -209,15 +209,17 @@ def select_candidates(D, ro, co, nr, nc, thr, oka, okb, same, diag, K):  # pragm
 
 @njit(cache=True)
 def select_global(D, ro, co, nr, nc, thr, oka, okb, clipa, clipb, diag, K, rlo, rhi, clo,
-                  chi):  # pragma: no cover - compiled
+                  chi, n):  # pragma: no cover - compiled
     """Entries of the core ``D[ro:ro+nr, co:co+nc]`` of a library tile that may
     be transitions: ``< thr``, ``oka[u]`` and ``okb[v]`` allowed, within one
     clip (``clipa[u] == clipb[v]``) ``|u - v + diag| >= K``, and not larger
-    than any of their 3 x 3 neighbours.  ``rlo, rhi (R,)`` / ``clo, chi (C,)``:
+    than any of their 3 x 3 neighbours (``min(n, 1)`` around them, ``n`` the
+    neighbourhood).  ``rlo, rhi (R,)`` / ``clo, chi (C,)``:
     per row / column of ``D`` the first and last row / column of its clip
     (``D`` coordinates), which bound every neighbourhood.  Returns the
     ``(rows, cols)`` in ``D``'s coordinates, int64 (one pass into a buffer
     of ``nr * nc / 64 + 64``; a second pass only when that overflows)."""
+    m = min(n, 1)
     cap = nr * nc // 64 + 64
     ii = np.empty(cap, np.int64)
     jj = np.empty(cap, np.int64)
@@ -228,8 +230,8 @@ def select_global(D, ro, co, nr, nc, thr, oka, okb, clipa, clipb, diag, K, rlo, 
             if not oka[u]:
                 continue
             row = D[r]
-            r_lo = max(rlo[r], r - 1)
-            r_hi = min(rhi[r], r + 1)
+            r_lo = max(rlo[r], r - m)
+            r_hi = min(rhi[r], r + m)
             for q in range(co, co + nc):
                 v = row[q]
                 if not v < thr:
@@ -240,8 +242,8 @@ def select_global(D, ro, co, nr, nc, thr, oka, okb, clipa, clipb, diag, K, rlo, 
                 if clipa[u] == clipb[w] and abs(u - w + diag) < K:
                     continue
                 ok = True
-                q_lo = max(clo[q], q - 1)
-                q_hi = min(chi[q], q + 1)
+                q_lo = max(clo[q], q - m)
+                q_hi = min(chi[q], q + m)
                 for rr in range(r_lo, r_hi + 1):
                     for qq in range(q_lo, q_hi + 1):
                         if D[rr, qq] < v:

@@ -229,7 +229,7 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
     chi = np.minimum(lib.hi[ec0:ec1] - ec0, ec1 - ec0 - 1)
     ci, cj = nb.select_global(D, r0 - er0, c0 - ec0, r1 - r0, c1 - c0, np.float32(threshold),
                               lib.ok[r0:r1], lib.ok[c0:c1], lib.clip[r0:r1], lib.clip[c0:c1],
-                              r0 - c0, lib.K, rlo, rhi, clo, chi)
+                              r0 - c0, lib.K, rlo, rhi, clo, chi, n)
     st = {"pairs_evaluated": int(D.size), "candidates": int(ci.size),
           "seconds_distance": t1 - t}
     if ci.size:
