@@ -76,7 +76,7 @@ def cmd_build(args) -> int:
     cfg = GraphConfig(distance_backend=args.backend, **kw)
     t0 = time.perf_counter()
     print(f"building a motion graph from {len(ms.clips)} clips ({ms.total_frames} frames)")
-    g = build_graph(ms, cfg, progress=True)
+    g = build_graph(ms, cfg, progress=True, scheduler=args.scheduler)
     s = g.summary()
     print(f"frames {s['frames']}  transitions {s['transitions']} (found {s['transitions_found']})"
           f"  nodes {s['nodes']}  edges {s['edges']}")
@@ -119,6 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--threshold", type=float, default=None, help="transition RMS threshold, m")
     pb.add_argument("--prune", choices=("largest", "most_dodges", "none"), default=None)
     pb.add_argument("--backend", default="numba", help="distance back end")
+    pb.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="compute the distance tiles on this Dask scheduler (tcp://host:8786)")
     pb.set_defaults(func=cmd_build)
     pbe = sub.add_parser("bench", help="benchmarks (ratios between back ends, one run)")
     pbe.add_argument("what", choices=("kernels", "build", "table1", "batch"))

@@ -102,7 +102,7 @@ def _node_frames(F, starts, lands, actions_c, max_len, forb, lead_in=2):
 
 
 def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = False,
-                engine_config=None) -> MotionGraph:
+                engine_config=None, scheduler=None) -> MotionGraph:
     """Build a motion graph from a :class:`~dodge.motionset.MotionSet`.
 
     Parameters
@@ -116,6 +116,11 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     engine_config : dodge.engine.EngineConfig or None
         Body-sphere table and mask geometry for the region data saved with
         the graph (defaults when None).
+    scheduler : None, str or dask.distributed.Client
+        Where the distance tiles are computed: here (``None``) or on that
+        Dask cluster (an address such as ``"tcp://host:8786"``, or a client);
+        the graph is the same (:func:`dodge.graph.cluster.map_tiles`,
+        ``docs/large-builds.md``).
 
     Returns
     -------
@@ -156,7 +161,11 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
                             neighbourhood=max(1, int(round(cfg.neighbourhood_s * fps))),
                             joint_weights=wj, block=cfg.block, backend=cfg.distance_backend,
                             exclude=forb)
-    tr = find_transitions(positions, fps, tcfg)
+    if cfg.coarse_fps:
+        from .coarse import find_transitions_coarse
+        tr = find_transitions_coarse(positions, fps, tcfg, cfg.coarse_fps, scheduler=scheduler)
+    else:
+        tr = find_transitions(positions, fps, tcfg, scheduler=scheduler)
     prog.stage("distance + transitions")
     t_ca, t_i = np.asarray(tr["clip_a"]), np.asarray(tr["i"])
     t_cb, t_j = np.asarray(tr["clip_b"]), np.asarray(tr["j"])

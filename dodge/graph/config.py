@@ -48,6 +48,13 @@ class GraphConfig:
     max_edge_s : float
         Clip edges longer than this are split at action-free frames (so
         paths stay short enough to retime and search); 0 disables.
+    coarse_fps : float
+        0 (default): transitions are the local minima of the whole matrix at
+        the native frame rate.  Otherwise the matrix is first scanned at
+        about this frame rate (every ``round(fps / coarse_fps)``-th frame) and
+        each candidate found there is refined at the native rate in its
+        neighbourhood (:mod:`dodge.graph.coarse`): faster, and it may miss a
+        few transitions (``docs/large-builds.md``).
     """
 
     window_s: float = 1.0 / 3.0
@@ -68,6 +75,7 @@ class GraphConfig:
     max_out: int = 6
     max_in: int = 6
     max_edge_s: float = 0.5
+    coarse_fps: float = 0.0
 
     def __post_init__(self):
         if not self.window_s > 0:
@@ -78,6 +86,9 @@ class GraphConfig:
             raise ValueError(f"GraphConfig.prune must be one of {PRUNE_MODES}, got {self.prune!r}")
         if self.max_edge_s < 0:
             raise ValueError("GraphConfig.max_edge_s must be >= 0")
+        if not (self.coarse_fps >= 0 and self.coarse_fps < float("inf")):
+            raise ValueError(f"GraphConfig.coarse_fps must be 0 (off) or a frame rate > 0, "
+                             f"got {self.coarse_fps}")
 
     def window_frames(self, fps: float) -> int:
         return max(2, int(round(self.window_s * fps)))

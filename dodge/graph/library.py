@@ -188,7 +188,8 @@ def tiles(G: int, block: int) -> list:
             for a in range(len(edges) - 1) for b in range(a, len(edges) - 1)]
 
 
-def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str = "numba"):
+def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str = "numba",
+                halo: int | None = None, mirror: bool = True):
     """Transition candidates of one tile and of its mirror image.
 
     Parameters
@@ -202,6 +203,12 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
         Kept candidates are below it (RMS metres, exclusive).
     backend : str
         :data:`dodge.graph.distance.BACKENDS` name.
+    halo : int, optional
+        Window starts computed around the core (default ``n``: exact local
+        minima).  A smaller halo tests each neighbourhood only within the
+        computed box (the coarse-to-fine refinement, :mod:`dodge.graph.coarse`).
+    mirror : bool
+        Add the mirrored candidates of an off-diagonal tile (default True).
 
     Returns
     -------
@@ -217,8 +224,9 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
     """
     r0, r1, c0, c1 = tile
     G = lib.G
-    er0, er1 = max(0, r0 - n), min(G, r1 + n)
-    ec0, ec1 = max(0, c0 - n), min(G, c1 + n)
+    h = n if halo is None else int(halo)
+    er0, er1 = max(0, r0 - h), min(G, r1 + h)
+    ec0, ec1 = max(0, c0 - h), min(G, c1 + h)
     t = time.perf_counter()
     D = lib.distance((er0, er1), (ec0, ec1), backend)
     t1 = time.perf_counter()
@@ -243,6 +251,6 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
         ci, cj = ci[is_min], cj[is_min]
     gi, gj, d = ci + er0, cj + ec0, D[ci, cj]
     st["seconds_minima"] = time.perf_counter() - t1
-    if r0 != c0:  # the mirror tile below the diagonal (D is symmetric)
+    if mirror and r0 != c0:  # the mirror tile below the diagonal (D is symmetric)
         gi, gj, d = np.concatenate([gi, gj]), np.concatenate([gj, gi]), np.concatenate([d, d])
     return gi, gj, d, st
