@@ -38,7 +38,27 @@ def main(argv=None) -> int:
     ap.add_argument("--mocap", default=None, help="the shared mocap folder")
     ap.add_argument("--backends", nargs="+", default=None, help="distance back ends")
     ap.add_argument("--quick", action="store_true", help="only box-1 + box-2 without mirroring")
+    ap.add_argument("--large", action="store_true",
+                    help="about an hour of motion (dodge/bench/large.py); see --minutes")
+    ap.add_argument("--minutes", type=float, default=60.0, help="--large: minutes of motion")
+    ap.add_argument("--fps", type=float, default=60.0, help="--large: frame rate")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="--large: LocalCluster worker processes (0: skip the cluster run)")
+    ap.add_argument("--coarse-fps", type=float, nargs="*", default=[30.0],
+                    help="--large: coarse-to-fine rates to compare with the native scan")
+    ap.add_argument("--cmu16", action="store_true",
+                    help="--large: also the distance table and scan on CMU subject 16")
+    ap.add_argument("--max-pairs", type=int, default=0,
+                    help="--large: stop each back end's distance table after this many pairs")
+    ap.add_argument("--memory-frames", type=int, default=0,
+                    help="--large: also measure peak memory of the tile scan at this many frames")
+    ap.add_argument("--memory-tiles", type=int, default=3,
+                    help="--large: tiles run for --memory-frames")
     args = ap.parse_args(argv)
+    if args.large:
+        from .large import main_large
+        args.mocap_dir = _mocap(args.mocap)
+        return main_large(args)
     box = _mocap(args.mocap) / "cmu-boxing"
     ann = box / "annotations.json"
     sets = [("box-1+2", ["box-1", "box-2"], False), ("box-1+2 mirrored", ["box-1", "box-2"], True),

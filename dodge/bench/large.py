@@ -1,0 +1,278 @@
+"""``dodge bench build --large``: the graph build on about an hour of motion (issue 14).
+
+Why it exists: DESIGN.md §6 measures "graph build time against minutes of
+mocap", and studios build from hours.  The project has a few minutes of real
+capture, so this assembles a large library from what it has, on one skeleton
+(a motion graph needs one): the three CMU boxing clips (box-3 put on box-1's
+bones), their mirrored copies, each played at 0.9x and 1.1x speed (resampled),
+then seeded synthetic takes (:mod:`dodge.datasets.synthetic`, put on box-1's
+bones) until ``--minutes`` of motion at ``--fps``.  The 31-joint CMU sets
+(subject 16, 76_03, 77_09) have another skeleton; the distance table also
+runs on CMU subject 16 (the issue's reference set) when asked.
+
+It prints, in one run: ns per window pair per distance back end (the tiled
+library scan, and the clip-pair scan it replaced), seconds per build stage,
+peak memory (the process's peak resident set, reset before each measured
+step through ``/proc/self/clear_refs``), the transition scan on a
+2-process LocalCluster against the local one (same transitions?), and
+coarse to fine against the native scan (share found, speed-up).
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["assemble", "main_large", "peak_rss_reset", "peak_rss_gib"]
+
+
+def peak_rss_reset() -> bool:
+    """Reset the kernel's peak-RSS counter of this process (Linux); False elsewhere."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_rss_gib() -> float:
+    """Peak resident set size (VmHWM) in GiB since the last reset; NaN where unknown."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 2 ** 20
+    except OSError:
+        pass
+    return float("nan")
+
+
+def assemble(mocap: Path, minutes: float, fps: float = 60.0):
+    """The large motion set (module docstring) of about ``minutes`` minutes at ``fps``."""
+    from ..annotations import load_annotations
+    from ..datasets.synthetic import synthetic_boxer_clips
+    from ..motion.ops import resample, retarget
+    from ..motion.skeleton import Clip
+    from ..motionset import MotionSet, load_motion_set
+
+    box = mocap / "cmu-boxing"
+    real = load_motion_set([box / f"box-{k}.bvh" for k in (1, 2, 3)],
+                           annotations=box / "annotations.json", scale=0.01, mirror=True,
+                           retarget_to="box-1", fps=fps)
+    sk = real.skeleton
+    clips = list(real.clips)
+    doc = {"format": "dodge-annotations/1", "clips": {}}
+    for name in real.names:  # keep the real annotations (times in seconds)
+        doc["clips"][name] = {"dodges": [], "attacks": []}
+    for a in real.actions():
+        key = "dodges" if a.kind == "dodge" else "attacks"
+        entry = {"start": float(a.start), "end": float(a.end), "joints": list(a.joints),
+                 "kind": a.subtype or ("duck" if a.kind == "dodge" else "punch")}
+        doc["clips"][a.clip][key].append(entry)
+    for speed in (0.9, 1.1):  # played slower / faster: resampled, then read at fps
+        for c in real.clips:
+            r = resample(c, fps / speed)
+            clips.append(Clip(f"{c.name}@{speed:g}x", fps, sk, r.root_pos, r.rotations))
+    target = int(minutes * 60 * fps)
+    seed = 0
+    while sum(c.n_frames for c in clips) < target:
+        syn, sdoc = synthetic_boxer_clips(seed=seed, fps=fps)
+        for c in syn:
+            name = f"s{seed}-{c.name}"
+            clips.append(Clip(name, fps, sk, *(lambda r: (r.root_pos, r.rotations))(
+                retarget(c, sk))))
+            doc["clips"][name] = sdoc["clips"][c.name]
+        seed += 1
+    # cut to the target length (whole clips, the last one shortened)
+    out, total = [], 0
+    for c in clips:
+        if total >= target:
+            break
+        n = min(c.n_frames, target - total)
+        if n < c.n_frames:
+            c = Clip(c.name, fps, sk, c.root_pos[:n], c.rotations[:n])
+            if c.name in doc["clips"]:  # actions that still fit the shortened clip
+                doc["clips"][c.name] = {k: [e for e in v if e["end"] < (n - 1) / fps]
+                                        for k, v in doc["clips"][c.name].items()
+                                        if isinstance(v, list)}
+        out.append(c)
+        total += n
+    names = {c.name for c in out}
+    doc["clips"] = {k: v for k, v in doc["clips"].items() if k in names}
+    ann = load_annotations(doc, clips={c.name: c for c in out}, name="bench --large")
+    return MotionSet.from_clips(out, ann)
+
+
+def _cmu16(mocap: Path):
+    from ..motion.bvh import load_bvh
+    files = sorted((mocap / "cmu-16-walk").glob("*.bvh"))
+    clips = [load_bvh(f) for f in files]
+    return [c.positions() for c in clips], clips[0].fps
+
+
+def _distance_rows(label, positions, fps, backends, max_pairs, threshold):
+    """ns per window pair: tiled library scan per back end, and the clip-pair scan."""
+    from ..graph.library import FrameLibrary, tile_minima, tiles
+    from ..graph.transitions import TransitionConfig, _setup, find_transitions_pairwise
+    cfg = TransitionConfig(threshold=threshold, neighbourhood=max(1, int(round(0.5 * fps))))
+    clips, J, K, n, wj, wk, ok = _setup(positions, fps, cfg)
+    lib = FrameLibrary(clips, K, np.ones(J), wk, ok)
+    full = lib.window_pairs()
+    tl = tiles(lib.G, cfg.block)
+    print(f"\n[{label}] {lib.n_frames:,d} frames, {len(clips)} clips, K={K}, "
+          f"{lib.joints.size} of {J} joints after merging coincident ones, "
+          f"{full:,d} window pairs, {len(tl)} tiles of {cfg.block}")
+    print(f"  {'back end':<28s}{'tiles':>7s}{'computed':>15s}{'s':>9s}"
+          f"{'ns/pair':>10s}{'ns/pair (full)':>16s}")
+    for b in backends:
+        tile_minima(lib, (0, min(lib.G, 50), 0, min(lib.G, 50)), n, threshold, b)  # warm up
+        secs = secs_d = 0.0
+        done = comp = covered = 0
+        for t in tl:
+            r0, r1, c0, c1 = t
+            t0 = time.perf_counter()
+            _, _, _, st = tile_minima(lib, t, n, threshold, b)
+            secs += time.perf_counter() - t0
+            secs_d += st["seconds_distance"]
+            comp += st["pairs_evaluated"]
+            covered += (r1 - r0) * (c1 - c0) * (1 if r0 == c0 else 2)
+            done += 1
+            if max_pairs and comp >= max_pairs and done < len(tl):
+                break
+        part = f"{done}/{len(tl)}"
+        print(f"  {b + ' distance':<28s}{part:>7s}{comp:>15,d}{secs_d:9.2f}"
+              f"{secs_d / comp * 1e9:10.2f}{secs_d / covered * 1e9:16.2f}")
+        print(f"  {b + ' distance + minima':<28s}{part:>7s}{comp:>15,d}{secs:9.2f}"
+              f"{secs / comp * 1e9:10.2f}{secs / covered * 1e9:16.2f}")
+    return lib, cfg
+
+
+def main_large(args) -> int:
+    """Run the large benchmark (``dodge bench build --large``)."""
+    from ..graph.build import build_graph
+    from ..graph.coarse import find_transitions_coarse
+    from ..graph.config import GraphConfig
+    from ..graph.distance import available_backends
+    from ..graph.transitions import (
+        TransitionConfig,
+        find_transitions,
+        find_transitions_pairwise,
+    )
+
+    mocap = args.mocap_dir
+    threads = os.environ.get("NUMBA_NUM_THREADS", "(numba default)")
+    print(f"dodge bench build --large: {args.minutes:g} min at {args.fps:g} fps "
+          f"(numba threads {threads}, OPENBLAS_NUM_THREADS "
+          f"{os.environ.get('OPENBLAS_NUM_THREADS', '(default)')})")
+    avail = available_backends()
+    backends = args.backends or [b for b in ("numba", "opencl") if b in avail]
+    t = time.perf_counter()
+    ms = assemble(mocap, args.minutes, args.fps)
+    print(f"assembled {len(ms.clips)} clips, {ms.total_frames:,d} frames "
+          f"({ms.total_frames / args.fps / 60:.1f} min), {len(ms.actions('dodge'))} dodges, "
+          f"{len(ms.actions('attack'))} attacks in {time.perf_counter() - t:.1f} s")
+    # 1. distance per back end: CMU-16 (issue reference) and the large set
+    if args.cmu16:
+        pos16, fps16 = _cmu16(mocap)
+        _distance_rows("CMU subject 16", pos16, fps16, backends, args.max_pairs, 0.10)
+        t = time.perf_counter()
+        cfg16 = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * fps16)))
+        old = find_transitions_pairwise(pos16, fps16, cfg16)
+        t_old = time.perf_counter() - t
+        t = time.perf_counter()
+        new = find_transitions(pos16, fps16, cfg16)
+        t_new = time.perf_counter() - t
+        print(f"  transitions, clip-pair scan (before): {t_old:.2f} s "
+              f"({t_old / new.stats['pairs_core'] * 1e9:.1f} ns/pair); tiled: {t_new:.2f} s "
+              f"({t_new / new.stats['pairs_core'] * 1e9:.1f} ns/pair); {t_old / t_new:.1f}x; "
+              f"same transitions: {old.as_tuples() == new.as_tuples()} ({len(new)})")
+    positions = [c.positions() for c in ms.clips]
+    _distance_rows("large set", positions, args.fps, backends, args.max_pairs, 0.10)
+    # 2. the whole build, stage by stage, with peak memory
+    peak_rss_reset()
+    base = peak_rss_gib()
+    t = time.perf_counter()
+    g = build_graph(ms, GraphConfig())
+    total = time.perf_counter() - t
+    peak = peak_rss_gib()
+    print(f"\nbuild_graph on the large set ({ms.total_frames:,d} frames): {total:.1f} s, "
+          f"peak RSS {peak:.2f} GiB (at the start {base:.2f} GiB)")
+    for stage, sec in g.meta["stage_seconds"].items():
+        print(f"  {stage:<26s}{sec:9.2f} s")
+    s = g.summary()
+    print(f"  transitions {s['transitions']} (found {s['transitions_found']}), nodes "
+          f"{s['nodes']}, edges {s['edges']}, dodges kept {s['dodges_kept']}")
+    # 3. LocalCluster against local (the transition scan, the part that is distributed)
+    K = GraphConfig().window_frames(args.fps)
+    tcfg = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * args.fps)))
+    t = time.perf_counter()
+    local = find_transitions(positions, args.fps, tcfg)
+    t_local = time.perf_counter() - t
+    if args.workers > 0:
+        from dask.distributed import Client, LocalCluster
+        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster, Client(cluster) as client:
+            find_transitions([p[:200] for p in positions[:2]], args.fps, tcfg,
+                             scheduler=client)  # warm up: numba compiles (or loads) there
+            t = time.perf_counter()
+            remote = find_transitions(positions, args.fps, tcfg, scheduler=client)
+            t_remote = time.perf_counter() - t
+        same = remote.as_tuples() == local.as_tuples() and np.array_equal(remote.dist,
+                                                                          local.dist)
+        print(f"\ntransition scan: local {t_local:.2f} s, LocalCluster({args.workers} processes "
+              f"x 1 thread, after a warm-up) {t_remote:.2f} s ({t_local / t_remote:.2f}x), "
+              f"identical: {same}")
+    # 4. coarse to fine
+    for cf in args.coarse_fps:
+        t = time.perf_counter()
+        co = find_transitions_coarse(positions, args.fps, tcfg, cf)
+        t_co = time.perf_counter() - t
+        a, b = set(local.as_tuples()), set(co.as_tuples())
+        print(f"coarse to fine at {cf:g} fps (step {co.stats['coarse_step']}): {t_co:.2f} s vs "
+              f"native {t_local:.2f} s ({t_local / t_co:.2f}x); finds {len(a & b)}/{len(a)} "
+              f"= {100 * len(a & b) / max(1, len(a)):.1f}% of the native transitions; "
+              f"{len(b - a)} of its {len(b)} are not native ones")
+    del K
+    # 5. memory of the tile scan at a given frame count (tiles of a repeated library)
+    if args.memory_frames:
+        _memory_at(positions, args.fps, args.memory_frames, args.memory_tiles)
+    return 0
+
+
+def _memory_at(positions, fps, frames, n_tiles):
+    """Peak RSS of the library + ``n_tiles`` tiles for ``frames`` frames (repeated motion)."""
+    from ..graph.library import FrameLibrary, tile_minima, tiles
+    from ..graph.transitions import TransitionConfig, _setup
+    reps = []
+    total = 0
+    while total < frames:
+        for p in positions:
+            if total >= frames:
+                break
+            q = p[: frames - total]
+            reps.append(q)
+            total += q.shape[0]
+    peak_rss_reset()
+    base = peak_rss_gib()
+    cfg = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * fps)))
+    t = time.perf_counter()
+    clips, J, K, n, wj, wk, ok = _setup(reps, fps, cfg)
+    lib = FrameLibrary(clips, K, np.ones(J), wk, ok)
+    t_lib = time.perf_counter() - t
+    tl = tiles(lib.G, cfg.block)
+    rng = np.random.default_rng(0)
+    pick = [tl[k] for k in rng.choice(len(tl), min(n_tiles, len(tl)), replace=False)]
+    t = time.perf_counter()
+    pairs = 0
+    for tile in pick:
+        pairs += tile_minima(lib, tile, n, cfg.threshold)[3]["pairs_evaluated"]
+    dt = time.perf_counter() - t
+    peak = peak_rss_gib()
+    est = dt / len(pick) * len(tl)
+    print(f"\nmemory at {frames:,d} frames ({len(reps)} clips; input positions "
+          f"{sum(p.nbytes for p in reps) / 2 ** 30:.2f} GiB held by the caller): library "
+          f"{t_lib:.1f} s, {len(pick)} of {len(tl):,d} tiles in {dt:.1f} s; peak RSS "
+          f"{peak:.2f} GiB (before {base:.2f} GiB); the whole scan would take about "
+          f"{est / 3600:.1f} h on this many cores ({dt / pairs * 1e9:.1f} ns per computed pair)")
