@@ -70,3 +70,50 @@ __kernel void framedist_window(const int NA, const int NB, const int K, const in
     const double d = ca[i] + cb[j] - 2.0 * wyy - 2.0 * sqrt(p * p + q * q);
     out[(size_t)i * NB + j] = (float)sqrt(fmax(d, 0.0) * inv_w);
 }
+
+/* The same window sums in O(1) per window pair (issue 14), for uniform window
+ * weights w: one work-item walks L consecutive window pairs of one diagonal,
+ * summing the K frame pairs of the first directly and then rolling,
+ *     U(i, j) = U(i-1, j-1) + S[i+K-1, j+K-1] - S[i-1, j-1]   (float64),
+ * so it reads two frame pairs per window pair instead of K.  Dimension 0 is
+ * the diagonal x (j - i = x - (NA - 1)), adjacent work-items read adjacent
+ * columns; dimension 1 the segment of L rows along it.  out as above. */
+__kernel void framedist_window_roll(const int NA, const int NB, const int K, const int MB,
+                                    const int L,
+                                    __global const double *sxx, __global const double *sxz,
+                                    __global const double *syy, const double w,
+                                    __global const double *mxa, __global const double *mza,
+                                    __global const double *ca, __global const double *mxb,
+                                    __global const double *mzb, __global const double *cb,
+                                    const double inv_w, __global float *out)
+{
+    const int x = get_global_id(0);
+    const int y = get_global_id(1);
+    if (x >= NA + NB - 1) return;
+    const int d = x - (NA - 1);
+    const int i0 = max(0, -d) + y * L;
+    const int i1 = min(min(i0 + L, NA), NB - d);
+    if (i0 >= i1) return;
+    double uxx = 0.0, uxz = 0.0, uyy = 0.0;
+    for (int k = 0; k < K; k++) {
+        const size_t o = (size_t)(i0 + k) * MB + (i0 + d + k);
+        uxx += sxx[o];
+        uxz += sxz[o];
+        uyy += syy[o];
+    }
+    for (int i = i0; i < i1; i++) {
+        const int j = i + d;
+        if (i > i0) {
+            const size_t a = (size_t)(i + K - 1) * MB + (j + K - 1);
+            const size_t b = (size_t)(i - 1) * MB + (j - 1);
+            uxx += sxx[a] - sxx[b];
+            uxz += sxz[a] - sxz[b];
+            uyy += syy[a] - syy[b];
+        }
+        const double xa = mxa[i], za = mza[i], xb = mxb[j], zb = mzb[j];
+        const double p = w * uxx - (xa * xb + za * zb) * inv_w;
+        const double q = w * uxz - (xa * zb - za * xb) * inv_w;
+        const double dd = ca[i] + cb[j] - 2.0 * w * uyy - 2.0 * sqrt(p * p + q * q);
+        out[(size_t)i * NB + j] = (float)sqrt(fmax(dd, 0.0) * inv_w);
+    }
+}

@@ -21,7 +21,7 @@ from dodge.graph.transitions import (
     find_transitions_pairwise,
 )
 
-from .test_distance import assert_close, rigid, smooth_clip
+from .test_distance import BACKEND_NAMES, assert_close, rigid, smooth_clip
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,16 @@ def test_tiles_equal_the_clip_pair_scan(many_clips, block, threshold, neighbourh
     assert got.stats["kept"] == len(got)
 
 
+@pytest.mark.parametrize("backend", BACKEND_NAMES)
+def test_every_back_end_gives_the_same_tiled_transitions(many_clips, backend):
+    cfg = TransitionConfig(threshold=0.05, block=64)
+    want = find_transitions(many_clips, 15.0, cfg)
+    got = find_transitions(many_clips, 15.0, TransitionConfig(threshold=0.05, block=64,
+                                                              backend=backend))
+    assert got.as_tuples() == want.as_tuples() and len(want) > 0
+    assert_close(got.dist, want.dist, rtol=1e-5)
+
+
 def test_library_merges_coincident_joints_and_keeps_the_distance(many_clips):
     K = 4
     lib = FrameLibrary(many_clips, K, np.arange(1.0, 7.0), np.ones(K))
@@ -84,7 +94,7 @@ def test_tiles_cover_the_upper_triangle_once():
     assert (cover == 1).all()
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("backend", BACKEND_NAMES)
 def test_rolling_sums_stay_exact_on_a_long_far_travelling_clip(backend):
     """Worst case for the rolling float64 sums: 6,000 frames walking 600 m, x and z
     hundreds of metres from the clip's mean; a block from deep in the clip
@@ -102,7 +112,7 @@ def test_rolling_sums_stay_exact_on_a_long_far_travelling_clip(backend):
                                                                        D.shape[0])])
     jj = rng.integers(0, D.shape[1], ii.size)
     assert_close(D[ii, jj], pair_distance(A, B, ii, jj, K=K), rtol=2e-4, atol=1e-5)
-    if backend == "numba":
+    if backend != "numpy":
         ref = frame_distance(A, B, K=K, backend="numpy", rows=(5500, 5961))
         assert_close(D[5500:], ref, rtol=1e-5, atol=1e-6)
 

@@ -329,6 +329,10 @@ def _numba_backend(p: _Prepared) -> np.ndarray:
 def _opencl_backend(p: _Prepared) -> np.ndarray:
     """OpenCL (``kernels/framedist.cl``): cross sums, then windowing + closed form, float64.
 
+    Uniform window weights roll the window sums along the diagonals
+    (``framedist_window_roll``, O(1) per pair); other weights sum ``K``
+    terms per pair (``framedist_window``).
+
     The device is :func:`dodge.backends._opencl_runtime.pick_device` (first GPU,
     else CPU; ``$DODGE_OPENCL_DEVICE`` to choose); it must support fp64.
     """
@@ -350,6 +354,8 @@ def _opencl_backend(p: _Prepared) -> np.ndarray:
     q = rt.queue()
     cross = rt.kernel("framedist.cl", "framedist_cross")
     window = rt.kernel("framedist.cl", "framedist_window")
+    roll = rt.kernel("framedist.cl", "framedist_window_roll")
+    uniform = bool(np.all(p.wk == p.wk[0]))
     # frame-major features: A rows [wj x, wj z, wj y], B rows [x, z, y] (B's from RX, RY)
     la = np.ascontiguousarray(np.concatenate([p.LA, p.LY], axis=1))
     rb = np.ascontiguousarray(np.concatenate([p.RX, p.RY], axis=0).T)
@@ -372,15 +378,22 @@ def _opencl_backend(p: _Prepared) -> np.ndarray:
         d_a = [ro(v[s:e]) for v in (p.mxa, p.mza, p.ca)]
         g = (-(-MB // L0) * L0, -(-m // L1) * L1)
         cross(q, g, (L0, L1), i32(m), i32(MB), i32(J), d_la, d_rb, *d_s)
-        g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
-        window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a, *d_b,
-               f64(p.inv_w), d_out)
+        if uniform:  # O(1) per pair: rolling sums along the diagonals, _OCL_ROLL rows each
+            n_diag = e - s + NB - 1
+            g = (-(-n_diag // L0) * L0, -(-(-(-min(e - s, NB) // _OCL_ROLL)) // L1) * L1)
+            roll(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), i32(_OCL_ROLL), *d_s,
+                 f64(p.wk[0]), *d_a, *d_b, f64(p.inv_w), d_out)
+        else:
+            g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
+            window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a,
+                   *d_b, f64(p.inv_w), d_out)
         cl.enqueue_copy(q, out[s:e], d_out, is_blocking=True)
     return out
 
 
 _OCL: dict = {}     # device -> Runtime (context + program cache)
 _OCL_STRIP = 1024   # output rows per launch pair: bounds the float64 cross-sum buffers
+_OCL_ROLL = 64      # window pairs per work-item along a diagonal (framedist_window_roll)
 
 
 #: Back end name -> function of a prepared block; every one is checked
