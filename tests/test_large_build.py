@@ -141,6 +141,11 @@ def test_coarse_to_fine_finds_the_planted_copies(many_clips):
     assert len(native) > 0 and len(same) >= 0.9 * len(native)
     assert coarse.stats["coarse_step"] == 4 and coarse.stats["seeds"] > 0
     assert coarse.stats["pairs_evaluated"] < native.stats["pairs_evaluated"]
+    # the one-call numba refinement (box_minima) equals box-by-box tile_minima on numpy
+    slow = find_transitions_coarse(clips, 60.0, TransitionConfig(
+        threshold=0.05, neighbourhood=16, backend="numpy"), coarse_fps=15.0)
+    assert slow.as_tuples() == coarse.as_tuples()
+    assert_close(slow.dist, coarse.dist, rtol=1e-5)
     # step 1 is the native scan
     assert find_transitions_coarse(clips, 60.0, cfg, coarse_fps=60.0).as_tuples() == \
         native.as_tuples()

@@ -372,3 +372,114 @@ def run(p) -> np.ndarray:
         with ThreadPoolExecutor(n_workers) as ex:
             list(ex.map(work, range(n_workers)))  # list(): re-raise a worker's error
     return out
+
+
+@njit(parallel=True, cache=True)
+def box_minima(x, y, z, wj, w, mx, mz, cn, ok, clip, lo, hi, K, inv_w, boxes, h, n, thr,
+               cap, out_i, out_j, out_d, count):  # pragma: no cover - compiled
+    """Native local minima in many small boxes of the library's window-pair
+    matrix at once (the refinement of :mod:`dodge.graph.coarse`).
+
+    ``x, y, z (F, J)`` float64 centred positions and ``wj (J,)`` merged weights,
+    ``w`` the (uniform) window weight, ``mx, mz, cn, ok, clip, lo, hi (G,)``,
+    ``K``, ``inv_w``: a :class:`~dodge.graph.library.FrameLibrary`.
+    ``boxes (B, 4)`` int64 cores ``r0, r1, c0, c1`` of global window starts;
+    each is computed with a halo of ``h`` (clipped to the library), its
+    frame products by loops, its window sums rolled along the diagonals, and
+    the core entries below ``thr``, allowed, off the own-clip band ``|i - j|
+    < K``, that are ``<=`` every value within ``±n`` (clipped to their clips and
+    to the computed box) are written to ``out_i, out_j (B, cap)`` int64,
+    ``out_d (B, cap)`` float32; ``count (B,)`` gets their number (more than
+    ``cap``: only the first ``cap`` are written).
+    """
+    G = mx.shape[0]
+    J = wj.shape[0]
+    for b in prange(boxes.shape[0]):
+        r0, r1, c0, c1 = boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3]
+        er0 = max(0, r0 - h)
+        er1 = min(G, r1 + h)
+        ec0 = max(0, c0 - h)
+        ec1 = min(G, c1 + h)
+        R = er1 - er0
+        C = ec1 - ec0
+        MA = R + K - 1
+        MB = C + K - 1
+        sxx = np.empty((MA, MB))
+        sxz = np.empty((MA, MB))
+        syy = np.empty((MA, MB))
+        for a in range(MA):
+            fa = er0 + a
+            for q in range(MB):
+                fb = ec0 + q
+                axx = 0.0
+                axz = 0.0
+                ayy = 0.0
+                for jj in range(J):
+                    xa = wj[jj] * x[fa, jj]
+                    za = wj[jj] * z[fa, jj]
+                    axx += xa * x[fb, jj] + za * z[fb, jj]
+                    axz += xa * z[fb, jj] - za * x[fb, jj]
+                    ayy += wj[jj] * y[fa, jj] * y[fb, jj]
+                sxx[a, q] = axx
+                sxz[a, q] = axz
+                syy[a, q] = ayy
+        D = np.empty((R, C), np.float32)
+        ux = np.empty((R, C))
+        uz = np.empty((R, C))
+        uy = np.empty((R, C))
+        for i in range(R):
+            for q in range(C):
+                if i == 0 or q == 0:
+                    t0 = 0.0
+                    t1 = 0.0
+                    t2 = 0.0
+                    for k in range(K):
+                        t0 += sxx[i + k, q + k]
+                        t1 += sxz[i + k, q + k]
+                        t2 += syy[i + k, q + k]
+                else:
+                    t0 = ux[i - 1, q - 1] + (sxx[i + K - 1, q + K - 1] - sxx[i - 1, q - 1])
+                    t1 = uz[i - 1, q - 1] + (sxz[i + K - 1, q + K - 1] - sxz[i - 1, q - 1])
+                    t2 = uy[i - 1, q - 1] + (syy[i + K - 1, q + K - 1] - syy[i - 1, q - 1])
+                ux[i, q] = t0
+                uz[i, q] = t1
+                uy[i, q] = t2
+                xa = mx[er0 + i]
+                za = mz[er0 + i]
+                xb = mx[ec0 + q]
+                zb = mz[ec0 + q]
+                p = w * t0 - (xa * xb + za * zb) * inv_w
+                s = w * t1 - (xa * zb - za * xb) * inv_w
+                d = cn[er0 + i] + cn[ec0 + q] - 2.0 * w * t2 - 2.0 * np.sqrt(p * p + s * s)
+                D[i, q] = np.sqrt(np.float32(max(d, 0.0) * inv_w))
+        c = 0
+        for gi in range(r0, r1):
+            if not ok[gi]:
+                continue
+            i = gi - er0
+            ilo = max(max(lo[gi], gi - n), er0) - er0
+            ihi = min(min(hi[gi], gi + n), er1 - 1) - er0
+            for gj in range(c0, c1):
+                q = gj - ec0
+                v = D[i, q]
+                if not (v < thr and ok[gj]):
+                    continue
+                if clip[gi] == clip[gj] and abs(gi - gj) < K:
+                    continue
+                qlo = max(max(lo[gj], gj - n), ec0) - ec0
+                qhi = min(min(hi[gj], gj + n), ec1 - 1) - ec0
+                good = True
+                for rr in range(ilo, ihi + 1):
+                    for qq in range(qlo, qhi + 1):
+                        if D[rr, qq] < v:
+                            good = False
+                            break
+                    if not good:
+                        break
+                if good:
+                    if c < cap:
+                        out_i[b, c] = gi
+                        out_j[b, c] = gj
+                        out_d[b, c] = v
+                    c += 1
+        count[b] = c

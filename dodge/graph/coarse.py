@@ -100,12 +100,10 @@ def find_transitions_coarse(positions_list, fps: float, config: TransitionConfig
     ca, cb, ci, cj = ca[has], cb[has], ctr.i[has].astype(np.int64), ctr.j[has].astype(np.int64)
     gi = lib.start[ca] + np.minimum(ci * s, np.diff(lib.start)[ca] - K)
     gj = lib.start[cb] + np.minimum(cj * s, np.diff(lib.start)[cb] - K)
-    parts = []
-    for p, q in zip(gi.tolist(), gj.tolist()):
-        r0, r1 = max(p - R, int(lib.lo[p])), min(p + R, int(lib.hi[p])) + 1
-        c0, c1 = max(q - R, int(lib.lo[q])), min(q + R, int(lib.hi[q])) + 1
-        parts.append(tile_minima(lib, (r0, r1, c0, c1), n, cfg.threshold, cfg.backend,
-                                 halo=s, mirror=False))
+    boxes = np.stack([np.maximum(gi - R, lib.lo[gi]), np.minimum(gi + R, lib.hi[gi]) + 1,
+                      np.maximum(gj - R, lib.lo[gj]), np.minimum(gj + R, lib.hi[gj]) + 1],
+                     axis=1).astype(np.int64).reshape(-1, 4)
+    parts = _refine(lib, boxes, s, n, cfg)
     st["seeds"] = int(gi.size)
     st["coarse_step"] = s
     for part in parts:
@@ -134,6 +132,39 @@ def find_transitions_coarse(positions_list, fps: float, config: TransitionConfig
     st["blocks"] = ctr.stats["blocks"] + len(parts)
     st["seconds_total"] = time.perf_counter() - t_all
     return Transitions(*out, K=K, stats=st)
+
+
+_CAP = 16  # native minima kept per box by the numba refinement (more: that box again)
+
+
+def _refine(lib, boxes, h, n, cfg):
+    """Native minima of each box with halo ``h``: all boxes in one numba call
+    (uniform window weights; ``box_minima``), else box by box with
+    :func:`~dodge.graph.library.tile_minima` (any back end and weights)."""
+    empty = {"pairs_evaluated": 0, "candidates": 0, "seconds_distance": 0.0,
+             "seconds_minima": 0.0}
+    if boxes.shape[0] == 0:
+        return []
+    if not np.all(lib.wk == lib.wk[0]) or cfg.backend == "numpy":
+        return [tile_minima(lib, tuple(int(v) for v in b), n, cfg.threshold, cfg.backend,
+                            halo=h, mirror=False) for b in boxes]
+    from . import _distance_numba as nb
+    B = boxes.shape[0]
+    oi, oj = np.empty((B, _CAP), np.int64), np.empty((B, _CAP), np.int64)
+    od, cnt = np.empty((B, _CAP), np.float32), np.zeros(B, np.int64)
+    nb.box_minima(lib.x, lib.y, lib.z, lib.wj, float(lib.wk[0]), lib.mx, lib.mz, lib.cn,
+                  lib.ok, lib.clip, lib.lo, lib.hi, lib.K, lib.inv_w, boxes, int(h), int(n),
+                  np.float32(cfg.threshold), _CAP, oi, oj, od, cnt)
+    rows = np.arange(_CAP)[None, :] < np.minimum(cnt, _CAP)[:, None]
+    G = lib.G
+    ext = (np.minimum(boxes[:, 1] + h, G) - np.maximum(boxes[:, 0] - h, 0)) * (
+        np.minimum(boxes[:, 3] + h, G) - np.maximum(boxes[:, 2] - h, 0))
+    st = dict(empty, pairs_evaluated=int(ext.sum()))
+    parts = [(oi[rows], oj[rows], od[rows], st)]
+    for b in np.flatnonzero(cnt > _CAP):  # rare: a box with many minima
+        parts.append(tile_minima(lib, tuple(int(v) for v in boxes[b]), n, cfg.threshold,
+                                 cfg.backend, halo=h, mirror=False))
+    return parts
 
 
 @njit(cache=True)
