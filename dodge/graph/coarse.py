@@ -15,11 +15,13 @@ The rule (``GraphConfig.coarse_fps``, off by default)
    ``slack`` (coarse windows sample the motion at other phases) and no
    exclusions (a seed is only a place to look).
 2. Each coarse minimum ``(a, i', b, j')`` seeds a native box of ``±radius``
-   window starts around ``(i' s, j' s)``; the native
+   window starts around ``(i' s, j' s)`` (default ``4 s``: a coarse minimum
+   lies up to a few coarse frames from the native one); the native
    distances are computed on that box plus a halo of ``s`` and its native
-   local minima are found (:func:`dodge.graph.library.tile_minima` with the
-   native exclusions and threshold; each neighbourhood tested within the
-   computed box).
+   local minima are found with the native exclusions and threshold, each
+   neighbourhood tested within the computed box (all boxes in one numba
+   call, ``_distance_numba.box_minima``; box by box with
+   :func:`dodge.graph.library.tile_minima` for other weights or back ends).
 3. The refined minima are merged: one kept per ``±n`` neighbourhood of one
    clip pair (the smallest; ties all kept), as the native rule would.
 

@@ -38,6 +38,14 @@ wj x[i+k, j]`` (and ``Mz``), squared norms ``N[i] = sum_kj w |p|^2`` and ``W = s
 
 Each clip is first translated on the ground by its own mean (x, z) (the
 distance is invariant to that), which keeps the cancellation small.
+
+Window sums in O(1) per pair (issue 14): with uniform window weights the
+``"numba"`` and ``"opencl"`` back ends roll the window sums along each
+diagonal, ``Wxx[i, j] = Wxx[i-1, j-1] + w (Sxx[i+K-1, j+K-1] - Sxx[i-1, j-1])``
+in float64 (re-anchored by a direct sum every 1,024 rows in numba, every 64
+in OpenCL), so a window pair costs its frame products plus a few additions
+instead of ``3 K``; other weights sum the ``K`` terms.  The NumPy reference
+keeps the direct sum.
 """
 from __future__ import annotations
 

@@ -26,15 +26,21 @@ A landing at the very last window (``j = F_b - K``) has no frame ``b[j+K]``
 to continue at; it is kept here and left to the graph's pruning to the
 strongly connected component.
 
-Blocks: each block of ``block x block`` window pairs is computed with a
-margin of ``n`` rows and columns on each side, so that its local-minimum
-decisions see the same neighbourhood as on the whole matrix.  Peak memory is
-about ``2 (block + 2n)^2`` float32 (the block and its row-wise minimum) plus
-the back end's strip buffers.  A value in a margin can differ from the same
-value computed in its own block in the last float64 bits (BLAS rounding
-depends on the block shape); after rounding to float32 this almost never
-shows, and it changes a decision only between two neighbours equal to
-within that rounding.
+Blocks: :func:`find_transitions` puts all clips into one frame library
+(:mod:`dodge.graph.library`) and scans its matrix of global window starts in
+tiles of ``block x block`` on and above the diagonal (the distance and the
+rules are symmetric), each computed with a margin of ``n`` rows and columns
+(the halo) so that its local-minimum decisions see the same neighbourhood
+as on the whole matrix, and each reduced to its candidates as soon as it is
+made.  Peak memory is one tile, ``(block + 2n)^2`` float32, plus the library
+(``3 F J' + 5 G`` float64 for ``F`` frames) and the back end's strip
+buffers: the whole ``N x N`` matrix is never held.  The clip-pair scan it
+replaced is :func:`find_transitions_pairwise` (same result, tested).  A
+value in a margin can differ from the same value computed in its own block
+in the last float64 bits (BLAS rounding depends on the block shape); after
+rounding to float32 this almost never shows, and it changes a decision only
+between two neighbours equal to within that rounding.  ``scheduler=`` runs
+the tiles on a Dask cluster (:mod:`dodge.graph.cluster`).
 """
 from __future__ import annotations
 
