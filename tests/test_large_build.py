@@ -195,3 +195,16 @@ def test_dask_transitions_by_address_equal_local(client, many_clips):
     np.testing.assert_array_equal(remote.dist, local.dist)
     with pytest.raises(TypeError, match="scheduler"):
         find_transitions(many_clips, 15.0, cfg, scheduler=3)
+
+
+def test_cli_build_with_a_scheduler_writes_the_local_graph(client, tmp_path, capsys):
+    from dodge.cli import main
+    from dodge.graph.io import load_graph
+    args = ["build", "--synthetic", "--fps", "20", "--threshold", "0.12"]
+    assert main(args + ["-o", str(tmp_path / "local.dodge")]) == 0
+    assert main(args + ["--scheduler", client.scheduler.address,
+                        "-o", str(tmp_path / "remote.dodge")]) == 0
+    local, remote = load_graph(tmp_path / "local.dodge"), load_graph(tmp_path / "remote.dodge")
+    assert local.summary()["transitions"] > 0
+    for k, v in local.arrays.items():
+        np.testing.assert_array_equal(remote.arrays[k], v, err_msg=k)

@@ -15,7 +15,11 @@ library scan, and the clip-pair scan it replaced), seconds per build stage,
 peak memory (the process's peak resident set, reset before each measured
 step through ``/proc/self/clear_refs``), the transition scan on a
 2-process LocalCluster against the local one (same transitions?), and
-coarse to fine against the native scan (share found, speed-up).
+coarse to fine against the native scan (share found, speed-up).  "full"
+columns divide by every window pair of the matrix (what a user's build
+covers; the tiles compute only those on and above the diagonal, plus
+halos); the CPU column is this process's CPU time, which a shared machine
+inflates less than the wall clock.
 """
 from __future__ import annotations
 
@@ -115,7 +119,7 @@ def _cmu16(mocap: Path):
 def _distance_rows(label, positions, fps, backends, max_pairs, threshold):
     """ns per window pair: tiled library scan per back end, and the clip-pair scan."""
     from ..graph.library import FrameLibrary, tile_minima, tiles
-    from ..graph.transitions import TransitionConfig, _setup, find_transitions_pairwise
+    from ..graph.transitions import TransitionConfig, _setup
     cfg = TransitionConfig(threshold=threshold, neighbourhood=max(1, int(round(0.5 * fps))))
     clips, J, K, n, wj, wk, ok = _setup(positions, fps, cfg)
     lib = FrameLibrary(clips, K, np.ones(J), wk, ok)
@@ -125,11 +129,12 @@ def _distance_rows(label, positions, fps, backends, max_pairs, threshold):
           f"{lib.joints.size} of {J} joints after merging coincident ones, "
           f"{full:,d} window pairs, {len(tl)} tiles of {cfg.block}")
     print(f"  {'back end':<28s}{'tiles':>7s}{'computed':>15s}{'s':>9s}"
-          f"{'ns/pair':>10s}{'ns/pair (full)':>16s}")
+          f"{'ns/pair':>10s}{'ns/pair (full)':>16s}{'CPU ns/pair (full)':>20s}")
     for b in backends:
         tile_minima(lib, (0, min(lib.G, 50), 0, min(lib.G, 50)), n, threshold, b)  # warm up
         secs = secs_d = 0.0
         done = comp = covered = 0
+        cpu0 = time.process_time()
         for t in tl:
             r0, r1, c0, c1 = t
             t0 = time.perf_counter()
@@ -141,11 +146,13 @@ def _distance_rows(label, positions, fps, backends, max_pairs, threshold):
             done += 1
             if max_pairs and comp >= max_pairs and done < len(tl):
                 break
+        cpu = time.process_time() - cpu0  # all threads of this process (1 with 1 thread)
         part = f"{done}/{len(tl)}"
         print(f"  {b + ' distance':<28s}{part:>7s}{comp:>15,d}{secs_d:9.2f}"
               f"{secs_d / comp * 1e9:10.2f}{secs_d / covered * 1e9:16.2f}")
         print(f"  {b + ' distance + minima':<28s}{part:>7s}{comp:>15,d}{secs:9.2f}"
-              f"{secs / comp * 1e9:10.2f}{secs / covered * 1e9:16.2f}")
+              f"{secs / comp * 1e9:10.2f}{secs / covered * 1e9:16.2f}"
+              f"{cpu / covered * 1e9:20.2f}")
     return lib, cfg
 
 
@@ -207,9 +214,13 @@ def main_large(args) -> int:
     # 3. LocalCluster against local (the transition scan, the part that is distributed)
     K = GraphConfig().window_frames(args.fps)
     tcfg = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * args.fps)))
+    peak_rss_reset()
+    base = peak_rss_gib()
     t = time.perf_counter()
     local = find_transitions(positions, args.fps, tcfg)
     t_local = time.perf_counter() - t
+    print(f"\ntransition scan alone (find_transitions, local): {t_local:.2f} s, "
+          f"{len(local)} transitions, peak RSS {peak_rss_gib():.2f} GiB (before {base:.2f} GiB)")
     if args.workers > 0:
         from dask.distributed import Client, LocalCluster
         with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
@@ -221,7 +232,7 @@ def main_large(args) -> int:
             t_remote = time.perf_counter() - t
         same = remote.as_tuples() == local.as_tuples() and np.array_equal(remote.dist,
                                                                           local.dist)
-        print(f"\ntransition scan: local {t_local:.2f} s, LocalCluster({args.workers} processes "
+        print(f"transition scan: local {t_local:.2f} s, LocalCluster({args.workers} processes "
               f"x 1 thread, after a warm-up) {t_remote:.2f} s ({t_local / t_remote:.2f}x), "
               f"identical: {same}")
     # 4. coarse to fine

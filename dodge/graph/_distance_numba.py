@@ -223,7 +223,7 @@ def select_global(D, ro, co, nr, nc, thr, oka, okb, clipa, clipb, diag, K, rlo, 
     cap = nr * nc // 64 + 64
     ii = np.empty(cap, np.int64)
     jj = np.empty(cap, np.int64)
-    for stage in range(2):
+    for _ in range(2):
         c = 0
         for r in range(ro, ro + nr):
             u = r - ro

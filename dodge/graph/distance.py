@@ -388,7 +388,8 @@ def _opencl_backend(p: _Prepared) -> np.ndarray:
         cross(q, g, (L0, L1), i32(m), i32(MB), i32(J), d_la, d_rb, *d_s)
         if uniform:  # O(1) per pair: rolling sums along the diagonals, _OCL_ROLL rows each
             n_diag = e - s + NB - 1
-            g = (-(-n_diag // L0) * L0, -(-(-(-min(e - s, NB) // _OCL_ROLL)) // L1) * L1)
+            n_seg = -(-min(e - s, NB) // _OCL_ROLL)  # segments along the longest diagonal
+            g = (-(-n_diag // L0) * L0, -(-n_seg // L1) * L1)
             roll(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), i32(_OCL_ROLL), *d_s,
                  f64(p.wk[0]), *d_a, *d_b, f64(p.inv_w), d_out)
         else:
