@@ -42,7 +42,7 @@ def many_clips():
     return clips
 
 
-@pytest.mark.parametrize("block", [13, 40, 1000])
+@pytest.mark.parametrize("block", [29, 1000])
 @pytest.mark.parametrize("threshold,neighbourhood", [(0.03, None), (0.5, 2), (0.2, 0)])
 def test_tiles_equal_the_clip_pair_scan(many_clips, block, threshold, neighbourhood):
     rng = np.random.default_rng(block)

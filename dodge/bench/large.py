@@ -132,7 +132,7 @@ def _distance_rows(label, positions, fps, backends, max_pairs, threshold):
           f"{'ns/pair':>10s}{'ns/pair (full)':>16s}{'CPU ns/pair (full)':>20s}")
     for b in backends:
         tile_minima(lib, (0, min(lib.G, 50), 0, min(lib.G, 50)), n, threshold, b)  # warm up
-        secs = secs_d = 0.0
+        secs = secs_d = cpu_d = 0.0
         done = comp = covered = 0
         cpu0 = time.process_time()
         for t in tl:
@@ -141,6 +141,7 @@ def _distance_rows(label, positions, fps, backends, max_pairs, threshold):
             _, _, _, st = tile_minima(lib, t, n, threshold, b)
             secs += time.perf_counter() - t0
             secs_d += st["seconds_distance"]
+            cpu_d += st["cpu_seconds_distance"]
             comp += st["pairs_evaluated"]
             covered += (r1 - r0) * (c1 - c0) * (1 if r0 == c0 else 2)
             done += 1
@@ -149,7 +150,8 @@ def _distance_rows(label, positions, fps, backends, max_pairs, threshold):
         cpu = time.process_time() - cpu0  # all threads of this process (1 with 1 thread)
         part = f"{done}/{len(tl)}"
         print(f"  {b + ' distance':<28s}{part:>7s}{comp:>15,d}{secs_d:9.2f}"
-              f"{secs_d / comp * 1e9:10.2f}{secs_d / covered * 1e9:16.2f}")
+              f"{secs_d / comp * 1e9:10.2f}{secs_d / covered * 1e9:16.2f}"
+              f"{cpu_d / covered * 1e9:20.2f}")
         print(f"  {b + ' distance + minima':<28s}{part:>7s}{comp:>15,d}{secs:9.2f}"
               f"{secs / comp * 1e9:10.2f}{secs / covered * 1e9:16.2f}"
               f"{cpu / covered * 1e9:20.2f}")
@@ -194,7 +196,9 @@ def main_large(args) -> int:
         print(f"  transitions, clip-pair scan (before): {t_old:.2f} s "
               f"({t_old / new.stats['pairs_core'] * 1e9:.1f} ns/pair); tiled: {t_new:.2f} s "
               f"({t_new / new.stats['pairs_core'] * 1e9:.1f} ns/pair); {t_old / t_new:.1f}x; "
-              f"same transitions: {old.as_tuples() == new.as_tuples()} ({len(new)})")
+              f"same transitions: {old.as_tuples() == new.as_tuples()} ({len(new)}); distance "
+              f"alone {old.stats['seconds_distance'] / new.stats['pairs_core'] * 1e9:.1f} -> "
+              f"{new.stats['seconds_distance'] / new.stats['pairs_core'] * 1e9:.1f} ns/pair")
     positions = [c.positions() for c in ms.clips]
     _distance_rows("large set", positions, args.fps, backends, args.max_pairs, 0.10)
     # 2. the whole build, stage by stage, with peak memory

@@ -220,16 +220,17 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
         ``pairs_evaluated`` (computed, halo and invalid windows included) and
         ``candidates`` (below threshold, allowed and minimal among their 3 x 3
         neighbours, before the whole neighbourhood is tested),
-        ``seconds_distance`` and ``seconds_minima`` (this tile's wall time).
+        ``seconds_distance`` and ``seconds_minima`` (this tile's wall time),
+        ``cpu_seconds_distance`` (this process's CPU time of the distance).
     """
     r0, r1, c0, c1 = tile
     G = lib.G
     h = n if halo is None else int(halo)
     er0, er1 = max(0, r0 - h), min(G, r1 + h)
     ec0, ec1 = max(0, c0 - h), min(G, c1 + h)
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     D = lib.distance((er0, er1), (ec0, ec1), backend)
-    t1 = time.perf_counter()
+    t1, cpu = time.perf_counter(), time.process_time() - cpu
     # per row / column of D: the first and last window of its clip (D coordinates)
     rlo = np.maximum(lib.lo[er0:er1] - er0, 0)
     rhi = np.minimum(lib.hi[er0:er1] - er0, er1 - er0 - 1)
@@ -239,7 +240,7 @@ def tile_minima(lib: FrameLibrary, tile, n: int, threshold: float, backend: str 
                               lib.ok[r0:r1], lib.ok[c0:c1], lib.clip[r0:r1], lib.clip[c0:c1],
                               r0 - c0, lib.K, rlo, rhi, clo, chi, n)
     st = {"pairs_evaluated": int(D.size), "candidates": int(ci.size),
-          "seconds_distance": t1 - t}
+          "seconds_distance": t1 - t, "cpu_seconds_distance": cpu}
     if ci.size:
         # the whole neighbourhood: ±n, clipped to the candidate's clips
         bl = np.maximum(ci - n, rlo[ci])
