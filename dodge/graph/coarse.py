@@ -54,7 +54,8 @@ __all__ = ["find_transitions_coarse"]
 
 def find_transitions_coarse(positions_list, fps: float, config: TransitionConfig | None = None,
                             coarse_fps: float = 30.0, *, slack: float = 1.25,
-                            radius: int | None = None, scheduler=None) -> Transitions:
+                            radius: int | None = None, seed_neighbourhood: int | None = None,
+                            scheduler=None) -> Transitions:
     """Transitions by the coarse-to-fine rule of the module docstring.
 
     Parameters
@@ -68,6 +69,9 @@ def find_transitions_coarse(positions_list, fps: float, config: TransitionConfig
         Coarse threshold = ``slack * config.threshold``.
     radius : int, optional
         Half side of each native box, window starts (default ``4 s``).
+    seed_neighbourhood : int, optional
+        Neighbourhood of the coarse minima (coarse frames; default ``round(n /
+        s)``, the same span as the native one); smaller gives more seeds.
     scheduler : optional
         Dask scheduler of the coarse scan (as ``find_transitions``).
 
@@ -88,8 +92,8 @@ def find_transitions_coarse(positions_list, fps: float, config: TransitionConfig
     R = 4 * s if radius is None else int(radius)
     st = _new_stats()
     # 1. coarse scan
-    ccfg = replace(cfg, threshold=cfg.threshold * slack,
-                   neighbourhood=max(1, int(round(n / s))), exclude=None)  # noqa: RUF046
+    ns = max(1, int(round(n / s))) if seed_neighbourhood is None else int(seed_neighbourhood)
+    ccfg = replace(cfg, threshold=cfg.threshold * slack, neighbourhood=ns, exclude=None)
     t = time.perf_counter()
     ctr = find_transitions([c[::s] for c in clips], fps / s, ccfg, scheduler=scheduler)
     st["seconds_coarse"] = time.perf_counter() - t
