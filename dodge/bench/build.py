@@ -101,6 +101,9 @@ def main(argv=None) -> int:
         ratio = (base["ns_per_pair"] / r["ns_per_pair"]) if base else float("nan")
         print(f"  {r['name']:<22s} {r['ns_per_pair']:9.1f} ns/pair   {ratio:8.1f}x vs per-pair "
               f"NumPy (anchor 590 ns/pair: {590 / r['ns_per_pair']:.1f}x)")
+    # the tiled frame-library scan that find_transitions runs (issue 14)
+    from .large import _distance_rows
+    _distance_rows(label, pos, ms.fps, [b for b in backends if b != "numpy"], 0, 0.10)
     # walks
     g.random_walk(1.0, seed=0)
     t = time.perf_counter()
