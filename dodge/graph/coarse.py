@@ -86,7 +86,10 @@ def find_transitions_coarse(positions_list, fps: float, config: TransitionConfig
         raise ValueError(f"coarse_fps must be a frame rate > 0, got {coarse_fps!r}")
     s = max(1, int(round(fps / coarse_fps)))  # noqa: RUF046
     if s == 1:
-        return find_transitions(positions_list, fps, cfg, scheduler=scheduler)
+        tr = find_transitions(positions_list, fps, cfg, scheduler=scheduler)
+        tr.stats.update(coarse_step=1, seeds=0, seconds_coarse=0.0, seconds_refine=0.0,
+                        pairs_refined=0)
+        return tr
     t_all = time.perf_counter()
     clips, J, K, n, wj, wk, ok = _setup(positions_list, fps, cfg)
     R = 4 * s if radius is None else int(radius)
