@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dodge.errors import BackendUnavailable
 from dodge.graph.distance import frame_distance, pair_distance
 from dodge.graph.library import FrameLibrary, tile_minima, tiles
 from dodge.graph.transitions import (
@@ -22,6 +23,19 @@ from dodge.graph.transitions import (
 )
 
 from .test_distance import BACKEND_NAMES, assert_close, rigid, smooth_clip
+
+
+@pytest.fixture(autouse=True)
+def _backend_usable(request):
+    """Skips a test whose ``backend`` parameter cannot run here (tried when the test
+    starts, never at collection)."""
+    callspec = getattr(request.node, "callspec", None)
+    name = callspec.params.get("backend") if callspec is not None else None
+    if name == "opencl":
+        try:
+            frame_distance(np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), K=1, backend=name)
+        except BackendUnavailable as exc:
+            pytest.skip(f"frame_distance back end opencl unavailable here: {exc}")
 
 
 @pytest.fixture(scope="module")

@@ -53,8 +53,9 @@ class GraphConfig:
         the native frame rate.  Otherwise the matrix is first scanned at
         about this frame rate (every ``round(fps / coarse_fps)``-th frame) and
         each candidate found there is refined at the native rate in its
-        neighbourhood (:mod:`dodge.graph.coarse`): faster, and it may miss a
-        few transitions (``docs/large-builds.md``).
+        neighbourhood (:mod:`dodge.graph.coarse`): an approximation that misses
+        a few transitions and is faster only on libraries with few
+        transitions per pair of minutes (``docs/large-builds.md``).
     """
 
     window_s: float = 1.0 / 3.0
