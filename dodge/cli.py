@@ -103,7 +103,7 @@ def cmd_build(args) -> int:
     cfg = GraphConfig(distance_backend=args.backend, **kw)
     t0 = time.perf_counter()
     print(f"building a motion graph from {len(ms.clips)} clips ({ms.total_frames} frames)")
-    g = build_graph(ms, cfg, progress=True)
+    g = build_graph(ms, cfg, progress=True, scheduler=args.scheduler)
     t1 = time.perf_counter()
     grid = dict(paths=0)
     if len(g.dodge_edges()):
@@ -215,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--backend", default="numba", help="distance back end")
     pb.add_argument("--horizon", type=float, default=2.0,
                     help="seconds of the dodge paths the grids list (default %(default)s)")
+    pb.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="compute the distance tiles on this Dask scheduler (tcp://host:8786)")
     pb.set_defaults(func=cmd_build)
     pa = sub.add_parser("annotate", help="propose dodge and attack ranges of unannotated BVH "
                         "files (dodge-annotations/1, to check by eye)")

@@ -41,7 +41,27 @@ def main(argv=None) -> int:
     ap.add_argument("--backends", nargs="+", default=None,
                     help="distance back ends, space-separated (commas accepted)")
     ap.add_argument("--quick", action="store_true", help="only box-1 + box-2 without mirroring")
+    ap.add_argument("--large", action="store_true",
+                    help="about an hour of motion (dodge/bench/large.py); see --minutes")
+    ap.add_argument("--minutes", type=float, default=60.0, help="--large: minutes of motion")
+    ap.add_argument("--fps", type=float, default=60.0, help="--large: frame rate")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="--large: LocalCluster worker processes (0: skip the cluster run)")
+    ap.add_argument("--coarse-fps", type=float, nargs="*", default=[30.0],
+                    help="--large: coarse-to-fine rates to compare with the native scan")
+    ap.add_argument("--cmu16", action="store_true",
+                    help="--large: also the distance table and scan on CMU subject 16")
+    ap.add_argument("--max-pairs", type=int, default=0,
+                    help="--large: stop each back end's distance table after this many pairs")
+    ap.add_argument("--memory-frames", type=int, default=0,
+                    help="--large: also measure peak memory of the tile scan at this many frames")
+    ap.add_argument("--memory-tiles", type=int, default=3,
+                    help="--large: tiles run for --memory-frames")
     args = ap.parse_args(argv)
+    if args.large:
+        from .large import main_large
+        args.mocap_dir = _mocap(args.mocap)
+        return main_large(args)
     box = _mocap(args.mocap) / "cmu-boxing"
     ann = box / "annotations.json"
     sets = [("box-1+2", ["box-1", "box-2"], False), ("box-1+2 mirrored", ["box-1", "box-2"], True),
@@ -85,6 +105,9 @@ def main(argv=None) -> int:
         ratio = (base["ns_per_pair"] / r["ns_per_pair"]) if base else float("nan")
         print(f"  {r['name']:<22s} {r['ns_per_pair']:9.1f} ns/pair   {ratio:8.1f}x vs per-pair "
               f"NumPy (anchor 590 ns/pair: {590 / r['ns_per_pair']:.1f}x)")
+    # the tiled frame-library scan that find_transitions runs (issue 14)
+    from .large import _distance_rows
+    _distance_rows(label, pos, ms.fps, [b for b in backends if b != "numpy"], 0, 0.10)
     # walks
     g.random_walk(1.0, seed=0)
     t = time.perf_counter()

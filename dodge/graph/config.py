@@ -70,6 +70,14 @@ class GraphConfig:
         sliding during blends.
     entries : bool
         Compute the reactive entries at build time.
+    coarse_fps : float
+        0 (default): transitions are the local minima of the whole matrix at
+        the native frame rate.  Otherwise the matrix is first scanned at
+        about this frame rate (every ``round(fps / coarse_fps)``-th frame) and
+        each candidate found there is refined at the native rate in its
+        neighbourhood (:mod:`dodge.graph.coarse`): an approximation that misses
+        a few transitions and is faster only on libraries with few
+        transitions per pair of minutes (``docs/large-builds.md``).
     """
 
     window_s: float = 1.0 / 3.0
@@ -97,6 +105,7 @@ class GraphConfig:
     entry_min_runup_s: float = 0.05
     entry_foot_slack: float = 1.0
     entries: bool = True
+    coarse_fps: float = 0.0
 
     def __post_init__(self):
         if not self.window_s > 0:
@@ -112,6 +121,9 @@ class GraphConfig:
                              f"{self.entry_blend_s}, {self.entry_runup_s}")
         if self.max_edge_s < 0:
             raise ValueError("GraphConfig.max_edge_s must be >= 0")
+        if not (self.coarse_fps >= 0 and self.coarse_fps < float("inf")):
+            raise ValueError(f"GraphConfig.coarse_fps must be 0 (off) or a frame rate > 0, "
+                             f"got {self.coarse_fps}")
 
     def window_frames(self, fps: float) -> int:
         return max(2, int(round(self.window_s * fps)))

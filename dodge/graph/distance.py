@@ -38,6 +38,14 @@ wj x[i+k, j]`` (and ``Mz``), squared norms ``N[i] = sum_kj w |p|^2`` and ``W = s
 
 Each clip is first translated on the ground by its own mean (x, z) (the
 distance is invariant to that), which keeps the cancellation small.
+
+Window sums in O(1) per pair (issue 14): with uniform window weights the
+``"numba"`` and ``"opencl"`` back ends roll the window sums along each
+diagonal, ``Wxx[i, j] = Wxx[i-1, j-1] + w (Sxx[i+K-1, j+K-1] - Sxx[i-1, j-1])``
+in float64 (re-anchored by a direct sum every 1,024 rows in numba, every 64
+in OpenCL), so a window pair costs its frame products plus a few additions
+instead of ``3 K``; other weights sum the ``K`` terms.  The NumPy reference
+keeps the direct sum.
 """
 from __future__ import annotations
 
@@ -329,6 +337,10 @@ def _numba_backend(p: _Prepared) -> np.ndarray:
 def _opencl_backend(p: _Prepared) -> np.ndarray:
     """OpenCL (``kernels/framedist.cl``): cross sums, then windowing + closed form, float64.
 
+    Uniform window weights roll the window sums along the diagonals
+    (``framedist_window_roll``, O(1) per pair); other weights sum ``K``
+    terms per pair (``framedist_window``).
+
     The device is :func:`dodge.backends._opencl_runtime.pick_device` (first GPU,
     else CPU; ``$DODGE_OPENCL_DEVICE`` to choose); it must support fp64.
     """
@@ -350,6 +362,8 @@ def _opencl_backend(p: _Prepared) -> np.ndarray:
     q = rt.queue()
     cross = rt.kernel("framedist.cl", "framedist_cross")
     window = rt.kernel("framedist.cl", "framedist_window")
+    roll = rt.kernel("framedist.cl", "framedist_window_roll")
+    uniform = bool(np.all(p.wk == p.wk[0]))
     # frame-major features: A rows [wj x, wj z, wj y], B rows [x, z, y] (B's from RX, RY)
     la = np.ascontiguousarray(np.concatenate([p.LA, p.LY], axis=1))
     rb = np.ascontiguousarray(np.concatenate([p.RX, p.RY], axis=0).T)
@@ -372,15 +386,23 @@ def _opencl_backend(p: _Prepared) -> np.ndarray:
         d_a = [ro(v[s:e]) for v in (p.mxa, p.mza, p.ca)]
         g = (-(-MB // L0) * L0, -(-m // L1) * L1)
         cross(q, g, (L0, L1), i32(m), i32(MB), i32(J), d_la, d_rb, *d_s)
-        g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
-        window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a, *d_b,
-               f64(p.inv_w), d_out)
+        if uniform:  # O(1) per pair: rolling sums along the diagonals, _OCL_ROLL rows each
+            n_diag = e - s + NB - 1
+            n_seg = -(-min(e - s, NB) // _OCL_ROLL)  # segments along the longest diagonal
+            g = (-(-n_diag // L0) * L0, -(-n_seg // L1) * L1)
+            roll(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), i32(_OCL_ROLL), *d_s,
+                 f64(p.wk[0]), *d_a, *d_b, f64(p.inv_w), d_out)
+        else:
+            g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
+            window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a,
+                   *d_b, f64(p.inv_w), d_out)
         cl.enqueue_copy(q, out[s:e], d_out, is_blocking=True)
     return out
 
 
 _OCL: dict = {}     # device -> Runtime (context + program cache)
 _OCL_STRIP = 1024   # output rows per launch pair: bounds the float64 cross-sum buffers
+_OCL_ROLL = 64      # window pairs per work-item along a diagonal (framedist_window_roll)
 
 
 #: Back end name -> function of a prepared block; every one is checked
