@@ -22,6 +22,7 @@ from dodge.graph.transitions import (
     find_transitions_pairwise,
 )
 
+from .backend_util import unavailable
 from .test_distance import BACKEND_NAMES, assert_close, rigid, smooth_clip
 
 
@@ -35,7 +36,7 @@ def _backend_usable(request):
         try:
             frame_distance(np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), K=1, backend=name)
         except BackendUnavailable as exc:
-            pytest.skip(f"frame_distance back end opencl unavailable here: {exc}")
+            unavailable(f"frame_distance back end opencl unavailable here: {exc}")
 
 
 @pytest.fixture(scope="module")
