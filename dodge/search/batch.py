@@ -36,7 +36,12 @@ KINDS = ("", "dodge", "evade")
 def inv_placement(pl: np.ndarray) -> np.ndarray:
     """Inverse of placements ``(n, 4)`` (c, s, tx, tz) → float64 (n, 4)."""
     c, s, tx, tz = pl[:, 0], pl[:, 1], pl[:, 2], pl[:, 3]
-    return np.stack([c, -s, -(c * tx - s * tz), -(s * tx + c * tz)], axis=-1)
+    out = np.empty((len(pl), 4))
+    out[:, 0] = c
+    out[:, 1] = -s
+    out[:, 2] = -(c * tx - s * tz)
+    out[:, 3] = -(s * tx + c * tz)
+    return out
 
 
 @dataclass
@@ -168,7 +173,7 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
 def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
                        seg_rate, seg_place, dwin, dplace, end_t, path_off, path_edges,
                        exhaustive, out: BatchResult, rows, entry_seg=None, entry_tau=None,
-                       prune=None):
+                       prune=None, alive=None):
     """Stages 4–5 and the choice for retimed candidates of queries ``rows``.
 
     Every candidate is a timeline (CSR segments as
@@ -180,7 +185,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     run-up segment, -1 none) and ``entry_tau`` (s).  Fills ``out[rows]``
     (after_pruning, evaluated, safe, reason and the chosen candidates).
     ``prune``: drop dodge candidates whose body-always region meets the
-    attack (default: unless ``exhaustive``).
+    attack (default: unless ``exhaustive``).  ``alive (n,) bool``: candidates
+    still in the running (default all).
     """
     cfg = engine.config
     a = engine.graph.arrays
@@ -196,7 +202,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     # afterwards, for the safe dodge candidates only: the others are never chosen)
     do_prune = (not exhaustive) if prune is None else prune
     Va = np.ones(n)
-    alive = np.ones(n, bool)
+    alive = np.ones(n, bool) if alive is None else np.array(alive, bool)
 
     def overlap(idx):
         pm = a["edge_mask"][dodge_edge[idx]].astype(np.int32)
@@ -213,7 +219,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
         Va[idx] = np.where(attk > 0, 1.0 - avoid / np.maximum(attk, 1), 1.0)
         return cnt["body"].sum(axis=1)
 
-    di = np.nonzero(is_dodge)[0]
+    di = np.nonzero(is_dodge & alive)[0]
     if di.size and do_prune:
         body = overlap(di)
         alive[di[body > 0]] = False
@@ -224,9 +230,13 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
         return
     # stage 5: minimum distances of the survivors, one launch
     ii = np.nonzero(alive)[0]
-    lens = seg_off[ii + 1] - seg_off[ii]
-    sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
-    sel = np.repeat(seg_off[ii] - sub_off[:-1], lens) + np.arange(sub_off[-1])
+    if ii.size == n:                          # every candidate: the timelines as they are
+        sub_off = np.asarray(seg_off, np.int32)
+        sel = slice(None)
+    else:
+        lens = seg_off[ii + 1] - seg_off[ii]
+        sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+        sel = np.repeat(seg_off[ii] - sub_off[:-1], lens) + np.arange(sub_off[-1])
     md, tmin, _, _ = engine.backend.impl.pair_min_distance(
         att32, att_off, engine._spheres, engine._frame_off, sub_off,
         np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),

@@ -47,20 +47,7 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
     out.reason[rows[has]] = NO_TIMING
     if keep.size == 0:
         return
-    if keep.size < len(cq):
-        lens = seg_off[keep + 1] - seg_off[keep]
-        so = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
-        sel = np.repeat(seg_off[keep] - so[:-1], lens) + np.arange(so[-1])
-        pl = path_off[keep + 1] - path_off[keep]
-        po = np.concatenate([[0], np.cumsum(pl)]).astype(np.int32)
-        psel = np.repeat(path_off[keep] - po[:-1], pl) + np.arange(po[-1])
-        seg_edge, seg_t0, seg_f0, seg_rate, seg_place = (x[sel] for x in (
-            seg_edge, seg_t0, seg_f0, seg_rate, seg_place))
-        path_edges = path_edges[psel]
-        seg_off, path_off = so, po
-        cq, dedge, p, tau, dwin, dplace, end_t, entry_seg = (x[keep] for x in (
-            cq, dedge, p, tau, dwin, dplace, end_t, entry_seg))
     evaluate_timelines(engine, qs, cq, p, dedge, seg_off, seg_edge, seg_t0, seg_f0, seg_rate,
                        seg_place, dwin, dplace, end_t, path_off, path_edges, exhaustive, out,
                        rows, entry_seg=entry_seg, entry_tau=tau,
-                       prune=cfg.prune_entries and not exhaustive)
+                       prune=cfg.prune_entries and not exhaustive, alive=blend_ok)
