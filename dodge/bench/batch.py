@@ -8,7 +8,8 @@ of the character idling (5–8 m away, 4–7 m/s, radius 6 cm, like
 to a Python loop over :meth:`Engine.dodge`; the sizes up to ``--n-small``
 run over the same first ``--n-small`` queries (so they compare like with
 like), larger sizes over the first ``size`` queries; each under the default
-settings (the grid, then every path when all the grid's candidates fail) and
+settings (reactive entries), the graph search that was the default before
+them (the grid, then every path when all the grid's candidates fail) and
 the paper's grid settings (every path only when the grid has none).  Then the
 throughput of
 :func:`dodge.distributed.dodge_batch` on a ``LocalCluster`` with 1 and 2
@@ -132,8 +133,8 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, default=500, help="queries per cluster task")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--profile", action="store_true", help="stage times and cProfile of 1,000")
-    ap.add_argument("--configs", nargs="+", default=["default", "grid"],
-                    choices=["default", "grid"],
+    ap.add_argument("--configs", nargs="+", default=["default", "graph", "grid"],
+                    choices=["default", "graph", "grid"],
                     help="search settings: 'default' (grid, full enumeration when all of the "
                          "grid's candidates fail) and 'grid' (the paper's: full enumeration "
                          "only when the grid has none)")
@@ -150,7 +151,10 @@ def main(argv=None) -> int:
     backends = (names_list(args.backends or [])
                 or [b for b in ("numba", "opencl", "numpy") if avail.get(b) == ""])
     from ..search.config import SearchConfig
-    configs = {"default": SearchConfig(), "grid": SearchConfig(fallback="on_empty")}
+    # default: the reactive search; graph: the search through nodes as it was the default
+    # before reactive entries; grid: the paper's grid settings
+    configs = {"default": SearchConfig(), "graph": SearchConfig(entries=False),
+               "grid": SearchConfig(fallback="on_empty", entries=False)}
     print(f"\n{'settings':<8s} {'back end':<8s} {'batch size':>10s} {'queries':>8s} "
           f"{'attacks/s':>10s} {'x loop':>7s}  safe")
     best = {}

@@ -46,7 +46,9 @@ class SearchConfig:
         p nearest 1 (0: all).
     align_shifts : tuple of float, seconds: a reactive dodge's alignment
         point may meet the alignment moment shifted by each of these (a
-        dodge holds its furthest pose for a moment; earlier is safer).
+        dodge holds its furthest pose for a moment; earlier is safer).  The
+        first is tried first; the others only for queries it leaves without
+        a dodge (all at once with ``exhaustive=True``).
     prune_entries : bool: slab-mask pruning of reactive candidates too (the
         exact distance decides either way; pruning only saves time).
     graph_fallback : bool: run the graph search for queries the reactive

@@ -29,7 +29,7 @@ from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed
 from .paths import PathTable, enumerate_paths
 from .prepare import prepare_batch
 from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish, merge_rows
-from .reactive_eval import evaluate_reactive
+from .reactive_eval import evaluate_reactive, search_reactive
 from .result import DodgeResult
 from .state import State, initial_state
 
@@ -263,7 +263,7 @@ class Engine:
             return finish(self._graph_block(qs, exhaustive, ms))
         t = time.perf_counter()
         out = BatchResult.empty(n)
-        evaluate_reactive(self, qs, exhaustive, out, np.arange(n))
+        search_reactive(self, qs, exhaustive, out)
         out.source[:] = SOURCES.index("reactive")
         _add_ms(ms, "reactive", t)
         todo = np.arange(n) if exhaustive else np.nonzero(~out.found)[0]

@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .batch import NO_PATH, NO_TIMING, BatchResult, evaluate_timelines
+from .batch import NO_PATH, NO_TIMING, BatchResult, evaluate_timelines, merge_rows
 from .reactive import enumerate_reactive
 
 
-def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
-    """Reactive candidates of prepared queries ``qs`` (rows ``rows`` of ``out``)."""
+def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=None) -> None:
+    """Reactive candidates of prepared queries ``qs`` (rows ``rows`` of ``out``).
+
+    ``shifts``: the alignment shifts to try (default ``config.align_shifts``).
+    """
     cfg = engine.config
     nq = len(qs)
     if nq == 0:
@@ -36,7 +39,7 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
         rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
         engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps, cfg.align == "arrival",
         per, engine.blend_s, engine._reach, cfg.clearance, engine._top,
-        np.asarray(cfg.align_shifts, np.float64))
+        np.asarray(cfg.align_shifts if shifts is None else shifts, np.float64))
     out.candidates[rows] += np.bincount(cq, minlength=nq).astype(np.int32)
     out.t_align[rows] = q_target
     out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
@@ -51,3 +54,22 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows) -> None:
                        seg_place, dwin, dplace, end_t, path_off, path_edges, exhaustive, out,
                        rows, entry_seg=entry_seg, entry_tau=tau,
                        prune=cfg.prune_entries and not exhaustive, alive=blend_ok)
+
+
+def search_reactive(engine, qs, exhaustive, out: BatchResult) -> None:
+    """The reactive search of a block: every alignment shift at once when ``exhaustive``;
+    else the unshifted alignment first, and the other shifts only for the queries it
+    leaves without a dodge (the better of the two kept, by V)."""
+    n = len(qs)
+    rows = np.arange(n)
+    shifts = tuple(engine.config.align_shifts)
+    if exhaustive or len(shifts) < 2:
+        evaluate_reactive(engine, qs, exhaustive, out, rows)
+        return
+    evaluate_reactive(engine, qs, False, out, rows, shifts[:1])
+    todo = np.nonzero(out.kind != 1)[0]
+    if todo.size:
+        sub = BatchResult.empty(todo.size)
+        evaluate_reactive(engine, [qs[i] for i in todo], False, sub, np.arange(todo.size),
+                          shifts[1:])
+        merge_rows(out, todo, sub)
