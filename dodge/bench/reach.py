@@ -254,14 +254,22 @@ def run(args) -> int:
     sk = g.skeleton
     fi = [sk.index(nm) for nm in foot_names if sk.has(nm)]
     big_src, slide_src = _source_quality(mocap, g.fps, foot_names)
-    big, slide = 0.0, []
+    big, slide, blend = 0.0, [], []
     for s, b in zip(states[:args.n_quality], balls[:args.n_quality]):
         res = eng.dodge(s, b)
         if res.found and res.kind == "dodge":
-            bg, sl = motion_metrics(eng.synthesize(s, res), fi)
+            clip = eng.synthesize(s, res)
+            bg, sl = motion_metrics(clip, fi)
             big = max(big, bg)
             slide.append(sl)
+            if np.isfinite(res.entry_t):      # the same measure inside the entry blend only
+                t0 = res.entry_t
+                f0, f1 = int(np.ceil(t0 * clip.fps)), int(np.floor((t0 + eng.blend_s)
+                                                                   * clip.fps))
+                if f1 > f0:
+                    blend.append(motion_metrics(clip.slice(f0, f1 + 1), fi)[1])
     slide = np.concatenate(slide) if slide else np.zeros(0)
+    blend = np.concatenate(blend) if blend else np.zeros(0)
     print("\nmotion quality of synthesised dodges (source: box-1, box-2 at the graph's rate)")
     print(f"  largest per-frame joint displacement {big * 100:.1f} cm vs source "
           f"{big_src * 100:.1f} cm: {big / big_src:.2f}x (target <= 1.5x)")
@@ -269,7 +277,19 @@ def run(args) -> int:
         print(f"  foot sliding in contact: median {np.median(slide):.3f} m/s vs source "
               f"{np.median(slide_src):.3f} m/s: {np.median(slide) / np.median(slide_src):.2f}x "
               "(target <= 1.5x)")
-    # 4. batch
+    if blend.size:
+        print(f"  of which inside the entry blends: median {np.median(blend):.3f} m/s "
+              f"({np.median(blend) / np.median(slide_src):.1f}x the source's median)")
+    # 4. single-query latency, each query's best of 3 (other processes on a shared
+    # machine only ever add time), then batches
+    best = np.full(n, np.inf)
+    for _ in range(3):
+        for i, (s, b) in enumerate(zip(states, balls)):
+            t = time.perf_counter()
+            eng.dodge(s, b)
+            best[i] = min(best[i], (time.perf_counter() - t) * 1e3)
+    print(f"\nsingle query, best of 3 per query: median {np.median(best):.2f} ms, "
+          f"p90 {np.percentile(best, 90):.2f} ms (target: median <= 1 ms)")
     t = time.perf_counter()
     out = eng.dodge_batch(states, balls)
     dt = time.perf_counter() - t
