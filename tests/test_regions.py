@@ -99,3 +99,16 @@ def test_real_dodge_edges_rasterise_identically(boxing_graph, backend):
     ref = get_backend("numpy").rasterise(sph, offs, pl, cfg)
     got = need_backend(backend).rasterise(sph, offs, pl, cfg)
     assert np.array_equal(ref, got)
+
+
+def test_build_graph_passes_its_region_settings_on(synthetic_set):
+    """build_graph's body_model / mask_config reach the region data (issue 13's mend)."""
+    from dodge.engine.masks import MaskConfig
+    from dodge.graph.build import build_graph
+    from dodge.graph.config import GraphConfig
+    mc = MaskConfig(res=64)
+    g = build_graph(synthetic_set, GraphConfig(entries=False), mask_config=mc)
+    assert g.mask_config().res == 64
+    assert g.arrays["mask_body"].shape[1:] == mc.mask_shape
+    g2 = build_graph(synthetic_set, GraphConfig(entries=False), engine_config=mc)
+    assert g2.mask_config().res == 64

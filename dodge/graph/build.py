@@ -105,7 +105,8 @@ def _node_frames(F, starts, lands, actions_c, max_len, forb, lead_in=2):
 
 
 def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = False,
-                engine_config=None, scheduler=None) -> MotionGraph:
+                engine_config=None, scheduler=None, body_model=None,
+                mask_config=None) -> MotionGraph:
     """Build a motion graph from a :class:`~dodge.motionset.MotionSet`.
 
     Parameters
@@ -116,9 +117,13 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         Build parameters (defaults of DESIGN.md §4).
     progress : bool
         Print each stage and its time.
-    engine_config : dodge.engine.EngineConfig or None
-        Body-sphere table and mask geometry for the region data saved with
-        the graph (defaults when None).
+    body_model : dodge.engine.body.BodyModel or None
+        Body-sphere table of the region data saved with the graph (default
+        ``BodyModel()``).
+    mask_config : dodge.engine.masks.MaskConfig or None
+        Slab-mask geometry of the dodge masks (default ``MaskConfig()``).
+    engine_config : BodyModel or MaskConfig or None
+        Older spelling: either of the two above.
     scheduler : None, str or dask.distributed.Client
         Where the distance tiles are computed: here (``None``) or on that
         Dask cluster (an address such as ``"tcp://host:8786"``, or a client);
@@ -350,7 +355,13 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     except ImportError:
         attach_regions = None
     if attach_regions is not None:
-        attach_regions(graph, engine_config)
+        if engine_config is not None:
+            from ..engine.masks import MaskConfig
+            if isinstance(engine_config, MaskConfig):
+                mask_config = mask_config or engine_config
+            else:
+                body_model = body_model or engine_config
+        attach_regions(graph, body_model, mask_config)
         prog.stage("body spheres + masks")
     if cfg.entries:
         from .entries import attach_entries
