@@ -81,6 +81,9 @@ class BatchResult:
     seg: dict = field(default_factory=dict, repr=False)
     w_node: np.ndarray = None
     dodge_window: np.ndarray = None
+    #: frames/s of the graph that made it (set by :meth:`Engine.dodge_batch`; NaN when merged
+    #: or read from a file): ``result[i]`` needs it for the scaled edges
+    fps: float = float("nan")
 
     @classmethod
     def empty(cls, n: int) -> "BatchResult":
@@ -100,6 +103,41 @@ class BatchResult:
 
     def reason_text(self, i: int) -> str:
         return REASONS[int(self.reason[i])]
+
+    # ------------------------------------------------------------------ at a glance (issue 15)
+    def __len__(self) -> int:
+        return int(self.n)
+
+    def __getitem__(self, i) -> "DodgeResult":  # noqa: F821
+        """Row ``i`` as a :class:`~dodge.search.result.DodgeResult` (built from the arrays;
+        see :meth:`row`)."""
+        return self.row(i)
+
+    def row(self, i: int, fps: float | None = None):
+        """Row ``i`` as a DodgeResult, equal to ``Engine.result(self, i)``; ``fps`` (the
+        graph's frames/s) is needed only when :attr:`fps` is unknown (a result read back)."""
+        from .glance import batch_row
+        return batch_row(self, i, fps)
+
+    def to_pandas(self):
+        """A ``pandas.DataFrame``, one row per query (columns: :func:`dodge.search.glance.
+        batch_columns`: found, kind, V, Va, Vd, Vt, p, min_distance, t_align, t_dodge,
+        dodge_start/end, source, reason, stage counts, path_edges)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("BatchResult.to_pandas needs pandas, which is not installed: "
+                              "pip install pandas (or pip install 'dodge[notebooks]')") from None
+        from .glance import batch_columns
+        return pd.DataFrame(batch_columns(self))
+
+    def __repr__(self) -> str:
+        from .glance import batch_repr
+        return batch_repr(self)
+
+    def _repr_html_(self) -> str:
+        from .glance import batch_html
+        return batch_html(self)
 
     def summary(self) -> dict:
         n = max(self.n, 1)

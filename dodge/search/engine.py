@@ -150,6 +150,16 @@ class Engine:
         if self.config.entries:
             evaluate_reactive(self, [q], False, BatchResult.empty(1), np.arange(1))
 
+    def __repr__(self) -> str:
+        cfg = self.config
+        gs = self.graph.summary()
+        size = f"{gs['nodes']} nodes, {gs['edges']} edges, {gs['dodges_kept']} dodges"
+        grids = "with grids" if self._has_grid else "no grids"
+        return (f"Engine({size}, {self.fps:g} fps, {grids}; backend={self.backend.name!r}; "
+                f"reactive entries {'on' if cfg.entries else 'off'}, horizon {cfg.horizon:g} s, "
+                f"p in [{cfg.p_min:g}, {cfg.p_max:g}], clearance {cfg.clearance:g} m, "
+                f"align={cfg.align!r})")
+
     # ------------------------------------------------------------------ helpers
     def initial_state(self, edge=None, transform=(0.0, 0.0, 0.0)) -> State:
         return initial_state(self.graph, edge, transform)
@@ -233,10 +243,13 @@ class Engine:
             raise ValueError(f"dodge_batch: block must be >= 1, got {block}")
         _add_ms(ms, "prepare", t)
         if n <= blk:
-            return self._dodge_block(states, atts, exhaustive, ms, 0)
-        from ..distributed import merge
-        return merge([self._dodge_block(states[a:a + blk], atts[a:a + blk], exhaustive, ms, a)
-                      for a in range(0, n, blk)])
+            out = self._dodge_block(states, atts, exhaustive, ms, 0)
+        else:
+            from ..distributed import merge
+            out = merge([self._dodge_block(states[a:a + blk], atts[a:a + blk], exhaustive, ms, a)
+                         for a in range(0, n, blk)])
+        out.fps = self.fps                   # so that out[i] can tell the scaled edges
+        return out
 
     def _dodge_block(self, states, atts, exhaustive, ms, first) -> BatchResult:
         """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages).

@@ -28,7 +28,7 @@ class DodgeResult:
     entry_t : float -- when a reactive entry leaves the current motion (s), NaN
         for a path through the graph's nodes
     counts : dict -- candidates at each stage
-    source : ``"grid"``, ``"full"`` or ``"exhaustive"``
+    source : ``"grid"``, ``"full"``, ``"exhaustive"`` or ``"reactive"``
     stage_ms : dict -- milliseconds per stage
     """
 
@@ -62,4 +62,10 @@ class DodgeResult:
             return f"DodgeResult(found=False, reason={self.reason!r}, source={self.source!r})"
         return (f"DodgeResult({self.kind}, path={self.path.tolist()}, p={self.p:.3f}, "
                 f"V={self.V:.4f} (Va={self.Va:.3f} Vd={self.Vd:.3f} Vt={self.Vt:.3f}), "
-                f"min_distance={self.min_distance:.3f} m, source={self.source!r})")
+                f"min_distance={self.min_distance:.3f} m, t_align={self.t_align:.3f} s, "
+                f"dodge_window=({self.dodge_window[0]:.3f}, {self.dodge_window[1]:.3f}) s, "
+                f"source={self.source!r})")
+
+    def _repr_html_(self) -> str:
+        from .glance import result_html
+        return result_html(self)
