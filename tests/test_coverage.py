@@ -9,7 +9,8 @@ import pytest
 
 from dodge.attack import Attack
 from dodge.attacks import AttackBatch, Sweep, punches, sweep
-from dodge.coverage import add_parser, coverage_from_results, coverage_table
+from dodge.coverage import (OUTCOMES, add_parser, coverage_from_results, coverage_table, outcomes,
+                            standing_distance)
 from dodge.score import load_results, output_paths
 from dodge.search.batch import BatchResult
 
@@ -100,6 +101,84 @@ def test_coverage_table_counts_by_cell():
     np.testing.assert_allclose(t["height_edges"], [0.75, 1.25, 1.75])
     with pytest.raises(ValueError, match="must be"):
         coverage_table(r, az[:3], h)
+    # without d_now no ball is never-threatening: the outcomes are the result's kinds
+    assert t["threat_known"] is False
+    assert t["outcome_n"][0].sum() == 0
+    assert outcomes(r).tolist() == [1, 3, 2, 1, 3, 1, 3, 2]
+    # with d_now: balls that miss the standing body (d_now > 0) are never threatening,
+    # whatever the search returned; the rest are dodged / evaded / hit by kind
+    d_now = np.array([0.3, -0.1, -0.2, 0.0, 0.5, -0.1, -0.1, 0.2])
+    code = outcomes(r, d_now)
+    assert [OUTCOMES[c] for c in code] == ["never threatening", "hit", "evaded", "dodged",
+                                           "never threatening", "dodged", "hit",
+                                           "never threatening"]
+    t = coverage_table(r, az, h, d_now=d_now)
+    assert t["threat_known"] is True
+    # cells: (1.0: -90, 0, 90), (1.5: -90, 0, 90)
+    assert t["outcome_n"][0].tolist() == [[0, 1, 1], [0, 0, 1]]      # never threatening
+    assert t["outcome_n"][1].tolist() == [[1, 0, 1], [0, 0, 0]]      # dodged
+    assert t["outcome_n"][2].tolist() == [[0, 0, 1], [0, 0, 0]]      # evaded
+    assert t["outcome_n"][3].tolist() == [[0, 1, 0], [0, 1, 0]]      # hit
+    assert np.array_equal(t["outcome_n"].sum(axis=0), t["n"])
+    tot = t["share_never"] + t["share_dodge"] + t["share_evade"] + t["share_hit"]
+    np.testing.assert_allclose(tot[t["n"] > 0], 1.0)
+    np.testing.assert_allclose(t["share_dodge"], [[1.0, 0.0, 1 / 3], [np.nan, 0.0, 0.0]])
+    # mean Vd over the dodged and evaded balls only (not the never-threatening ones)
+    np.testing.assert_allclose(t["mean_vd"], [[0.3, np.nan, 0.15], [np.nan, np.nan, np.nan]])
+    assert t["dodged"].tolist() == [[1, 1, 2], [0, 0, 1]]            # safe counts unchanged
+    with pytest.raises(ValueError, match="d_now"):
+        outcomes(r, d_now[:3])
+
+
+def test_standing_distance_is_the_prepared_d_now():
+    """standing_distance equals Engine.prepare(...)["d_now"]; a ball through the body is
+    negative, one far to the side positive."""
+    from dodge import transform2d as T2
+    from dodge.datasets import synthetic_boxer
+    from dodge.datasets.synthetic import SyntheticConfig
+    from dodge.demo import random_queries
+    from dodge.graph.build import build_graph
+    from dodge.search.engine import Engine
+    ms = synthetic_boxer(seed=0, fps=30, config=SyntheticConfig(n_clips=2, clip_seconds=25))
+    g = build_graph(ms)
+    eng = Engine(g, backend="numpy", warm_up=False)
+    states, balls = random_queries(g, 40, seed=5, distance=(4, 7), speed=(4, 7), radius=0.06)
+    want = np.array([eng.prepare(s, b)["d_now"] for s, b in zip(states, balls)])
+    got = standing_distance(eng, states, balls, block=7)
+    assert np.array_equal(got, want)
+    assert np.array_equal(standing_distance(g, states, balls), want)   # from the graph alone
+    st = eng.initial_state()
+    head = T2.apply_points(T2.compose(np.asarray(st.transform), np.zeros(3)),
+                           np.array([[0.0, 1.0, 0.0]]))[0]
+    through = Attack.ball(origin=head + [0, 0, 5], target=head, speed=5.0, radius=0.06)
+    aside = Attack.ball(origin=head + [3, 0, 5], target=head + [3, 0, 0], speed=5.0, radius=0.06)
+    d = standing_distance(eng, [st, st], [through, aside])
+    assert d[0] < 0 < 2.0 < d[1]
+    with pytest.raises(ValueError, match="2 states but 1 attacks"):
+        standing_distance(eng, [st, st], [through])
+
+
+def test_coverage_picture_has_a_legend_and_no_count_stamps():
+    pytest.importorskip("matplotlib")
+    from dodge.coverage import write_coverage
+    from dodge.viz.coverage import coverage_heatmap
+    az = np.radians([0, 0, 90, 90])
+    h = np.array([1.0, 1.5, 1.0, 1.5])
+    r = BatchResult.empty(4)
+    r.found[:] = [1, 1, 1, 0]
+    r.kind[:] = [1, 2, 1, 0]
+    r.Vd[:] = [0.05, 0.1, 0.2, np.nan]
+    t = coverage_table(r, az, h, d_now=[-0.1, -0.1, 0.2, -0.1])
+    names = dict(zip(OUTCOMES, ("share_never", "share_dodge", "share_evade", "share_hit")))
+    fig = coverage_heatmap(**t, shares={k: t[v] for k, v in names.items()})
+    ax0 = fig.axes[0]
+    assert not ax0.texts and not any(ax.texts for ax in fig.axes)       # no numbers stamped
+    assert [x.get_text() for x in ax0.get_legend().get_texts()] == list(OUTCOMES)
+    # the bars of each cell stack to its height: shares add to 1
+    tot = sum(p.get_height() for p in ax0.patches)
+    assert tot == pytest.approx(float(np.diff(t["height_edges"]).sum() * 2))
+    with pytest.raises(ValueError, match="unknown outcome"):
+        coverage_heatmap(**t, shares={"ducked": t["share"]})
 
 
 def _run(argv):
@@ -136,3 +215,15 @@ def test_coverage_command_png_and_json(boxing_graph, tmp_path):
                  "--out", str(tmp_path / "again")]) == 0
     again = json.loads((tmp_path / "again.json").read_text())
     assert again["share_safe"] == doc["share_safe"] and again["mean_vd_m"] == doc["mean_vd_m"]
+    # outcomes (issue 15): every ball has one; the scores file keeps each ball's distance to
+    # the standing body, so aggregating it again tells the never-threatening ones apart
+    assert doc["threat_known"] is True and again["threat_known"] is True
+    cnt = sum(np.array(doc[k.replace(" ", "_")]) for k in OUTCOMES)
+    assert cnt.tolist() == doc["n"]
+    _, extra = load_results(output_paths(str(out) + "-scores")[0])
+    code = outcomes(res, extra["col_d_now"])
+    for c, name in enumerate(OUTCOMES):
+        key = name.replace(" ", "_")
+        assert doc["overall"][key] == int((code == c).sum()) == int(np.sum(doc[key]))
+        assert again[key] == doc[key]
+    assert doc["overall"]["dodged"] == int(((res.kind == 1) & (extra["col_d_now"] <= 0)).sum())

@@ -12,7 +12,9 @@ binning without matplotlib:
   its closest approach);
 * :func:`coverage_table` -- plain arrays: counts, share dodged and mean Vd
   per (height, azimuth) bin;
-* :func:`coverage_heatmap` -- the two heatmaps of such a table.
+* :func:`coverage_heatmap` -- the two maps of such a table (the outcomes
+  of each cell as stacked shares with a legend, or the share safe; mean Vd),
+  without numbers stamped on the cells.
 """
 from __future__ import annotations
 
@@ -20,7 +22,8 @@ import numpy as np
 
 from ._figure import as_float_array, new_figure
 
-__all__ = ["attack_geometry", "character_frame", "coverage_heatmap", "coverage_table"]
+__all__ = ["OUTCOME_COLOURS", "attack_geometry", "character_frame", "coverage_heatmap",
+           "coverage_table"]
 
 
 def character_frame(graph, state) -> np.ndarray:
@@ -156,18 +159,30 @@ def coverage_table(azimuth, height, dodged, vd=None, az_bins=12, height_bins=6,
             "dodged": hit.astype(np.int64), "share": share, "mean_vd": mean_vd}
 
 
-def coverage_heatmap(share, mean_vd, az_edges, height_edges, n=None, title=None, **_ignored):
-    """Two heatmaps over azimuth × height: share dodged and mean Vd (cm).
+#: colours of the outcomes in :func:`coverage_heatmap` (names of :data:`dodge.coverage.OUTCOMES`)
+OUTCOME_COLOURS = {"dodged": "#2a9d4a", "evaded": "#3a7dc9", "never threatening": "#cfcfcf",
+                   "hit": "#d8434a"}
+
+
+def coverage_heatmap(share, mean_vd, az_edges, height_edges, n=None, title=None, shares=None,
+                     **_ignored):
+    """Two maps over azimuth × height: what happens to the balls, and mean Vd (cm).
 
     Takes the arrays of :func:`coverage_table` (``coverage_heatmap(**table)``
-    works: unused keys are ignored).
+    works: unused keys are ignored).  No cell is stamped with numbers: the
+    colour scale (or the legend) reads the picture.
 
     Parameters
     ----------
-    share : (H, A) float, 0..1 (NaN = no query in the bin, drawn grey)
+    share : (H, A) float, 0..1 -- share safe (NaN = no query in the bin, drawn grey)
     mean_vd : (H, A) float, metres (NaN = nothing dodged)
     az_edges : (A+1,) radians; height_edges : (H+1,) metres
-    n : (H, A) int, optional -- printed in each cell of the first map
+    n : (H, A) int, optional -- queries per cell; empty cells are hatched
+    shares : dict outcome name → (H, A) share, optional (names of
+        :data:`OUTCOME_COLOURS`, e.g. from :func:`dodge.coverage.coverage_table`):
+        the first map then shows each cell as a stacked bar of the outcomes'
+        shares (bottom to top in the dict's order) with a legend, instead of
+        the share-safe colour scale
 
     Returns
     -------
@@ -185,29 +200,61 @@ def coverage_heatmap(share, mean_vd, az_edges, height_edges, n=None, title=None,
     cnt = None if n is None else np.asarray(n)
     if cnt is not None and cnt.shape != (H, A):
         raise ValueError(f"coverage_heatmap: n has shape {cnt.shape}, expected ({H}, {A})")
+    parts = {}
+    for name, arr in (shares or {}).items():
+        if name not in OUTCOME_COLOURS:
+            raise ValueError(f"coverage_heatmap: unknown outcome {name!r} (one of "
+                             f"{sorted(OUTCOME_COLOURS)})")
+        parts[name] = as_float_array(f"shares[{name!r}]", arr, 2)
+        if parts[name].shape != (H, A):
+            raise ValueError(f"coverage_heatmap: shares[{name!r}] has shape "
+                             f"{parts[name].shape}, expected ({H}, {A})")
     import matplotlib
-    fig, axes = new_figure(1, 2, size=(11.0, 3.8))
+    fig, axes = new_figure(1, 2, size=(12.0, 4.2))
     deg = np.degrees(ae)
-    panels = ((sh, "share dodged", "viridis", 0.0, 1.0),
-              (vd * 100.0, "mean Vd of the dodges (cm)", "magma_r", None, None))
-    for ax, (arr, lab, cm, vmin, vmax) in zip(axes[0], panels):
-        cmap = matplotlib.colormaps[cm].with_extremes(bad="0.85")
-        im = ax.pcolormesh(deg, he, np.ma.masked_invalid(arr), cmap=cmap, vmin=vmin, vmax=vmax,
-                           shading="flat")
-        fig.colorbar(im, ax=ax, label=lab)
+    ax0, ax1 = axes[0]
+    if parts:
+        _outcome_bars(ax0, parts, deg, he, sh if cnt is None else np.where(cnt > 0, sh, np.nan))
+        ax0.set_title("what happens to the balls (share of each cell)")
+    else:
+        cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.85")
+        im = ax0.pcolormesh(deg, he, np.ma.masked_invalid(sh), cmap=cmap, vmin=0.0, vmax=1.0,
+                            shading="flat")
+        fig.colorbar(im, ax=ax0, label="share survived")
+        ax0.set_title("share survived (dodged or evaded)")
+    cmap = matplotlib.colormaps["magma_r"].with_extremes(bad="0.85")
+    im = ax1.pcolormesh(deg, he, np.ma.masked_invalid(vd * 100.0), cmap=cmap, shading="flat")
+    fig.colorbar(im, ax=ax1, label="mean Vd (cm): small = narrow")
+    ax1.set_title("mean Vd of the dodged and evaded balls (cm; grey: none)")
+    for ax in (ax0, ax1):
         ax.set_xlabel("azimuth the attack comes from (deg; 0 = ahead, +90 = left)")
         ax.set_ylabel("height of closest approach (m)")
         ax.set_xticks(np.linspace(-180, 180, 9))
-        ax.set_title(lab)
-    if cnt is not None:
-        xc = 0.5 * (deg[1:] + deg[:-1])
-        yc = 0.5 * (he[1:] + he[:-1])
-        for i in range(H):
-            for j in range(A):
-                if cnt[i, j]:
-                    dark = not (np.isfinite(sh[i, j]) and sh[i, j] > 0.6)
-                    axes[0, 0].text(xc[j], yc[i], str(int(cnt[i, j])), ha="center",
-                                    va="center", fontsize=6, color="w" if dark else "k")
+        ax.set_xlim(deg[0], deg[-1])
+        ax.set_ylim(he[0], he[-1])
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _outcome_bars(ax, parts, deg, he, share):
+    """Each cell a stacked bar of the outcome shares (legend below); empty cells hatched."""
+    H, A = len(he) - 1, len(deg) - 1
+    x = np.broadcast_to(deg[:-1][None, :], (H, A)).ravel()
+    w = np.broadcast_to(np.diff(deg)[None, :], (H, A)).ravel()
+    y0 = np.broadcast_to(he[:-1][:, None], (H, A)).ravel()
+    dh = np.broadcast_to(np.diff(he)[:, None], (H, A)).ravel()
+    bottom = np.zeros(H * A)
+    empty = ~np.isfinite(share.ravel())
+    for name, arr in parts.items():
+        v = np.nan_to_num(arr.ravel(), nan=0.0)
+        ax.bar(x, v * dh, width=w, bottom=y0 + bottom * dh, align="edge",
+               color=OUTCOME_COLOURS[name], linewidth=0, label=name)
+        bottom += v
+    if empty.any():
+        ax.bar(x[empty], dh[empty], width=w[empty], bottom=y0[empty], align="edge",
+               color="white", edgecolor="0.7", hatch="//", linewidth=0, label="no ball")
+    ax.vlines(deg, he[0], he[-1], colors="white", linewidth=1.2)
+    ax.hlines(he, deg[0], deg[-1], colors="white", linewidth=1.2)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=len(parts) + empty.any(),
+              frameon=False, fontsize=8)
