@@ -160,7 +160,6 @@ def test_standing_distance_is_the_prepared_d_now():
 
 def test_coverage_picture_has_a_legend_and_no_count_stamps():
     pytest.importorskip("matplotlib")
-    from dodge.coverage import write_coverage
     from dodge.viz.coverage import coverage_heatmap
     az = np.radians([0, 0, 90, 90])
     h = np.array([1.0, 1.5, 1.0, 1.5])
