@@ -43,7 +43,7 @@ def animation(mocap: Path, chromium: str) -> None:
     from dodge.check import capsule_clearance
     from dodge.demo import random_queries
     from dodge.search.engine import Engine
-    from dodge.viz.html import write_animation
+    from dodge.viz.html import caption_for, write_animation
 
     graph, _ = _boxing_graph(mocap)
     engine = Engine(graph, backend="numba")
@@ -60,12 +60,10 @@ def animation(mocap: Path, chromium: str) -> None:
         break
     else:
         raise SystemExit("no dodge found among 200 balls")
-    act = graph.actions[int(graph.arrays["edge_dodge"][r.dodge_edge])]
-    win = r.segments["t0"][-1] + graph.arrays["edge_dodge_t"][r.dodge_edge].astype(float)
-    caption = (f"{act['subtype']} dodge from {act['clip']} {act['start']:.2f} s, retimed by "
-               f"p = {r.p:.2f}; ball {ball.spheres[0, 3] * 100:.0f} cm; exact capsule "
-               f"clearance {gap * 100:.1f} cm at {t_close:.2f} s (red: the dodge plays)")
-    html = write_animation(DOCS / "animation.html", clip, ball, dodge_window=tuple(win),
+    win = r.dodge_window
+    caption = (caption_for(r, graph, clearance=gap).removesuffix(".")
+               + f" (exact capsule check); a {ball.spheres[0, 3] * 100:.0f} cm ball.")
+    html = write_animation(DOCS / "animation.html", clip, ball, result=r, graph=graph,
                            title="dodge: a real dodge", caption=caption)
     # seen across the ball's flight (its direction along the screen), just before it passes,
     # while the dodge still plays (red)
@@ -76,7 +74,7 @@ def animation(mocap: Path, chromium: str) -> None:
         cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                "--no-first-run", "--disable-background-networking", "--disable-component-update",
                "--disable-sync", f"--user-data-dir={prof}", "--hide-scrollbars",
-               "--window-size=720,556", f"--screenshot={DOCS / 'animation.png'}",
+               "--window-size=720,640", f"--screenshot={DOCS / 'animation.png'}",
                "--virtual-time-budget=2000", f"{html.as_uri()}#t={t_show:.3f}&yaw={yaw:.3f}"]
         subprocess.run(cmd, check=True, timeout=120, capture_output=True)
     print(f"wrote {DOCS / 'animation.png'} ({caption})")

@@ -134,11 +134,8 @@ def run_demo(args) -> int:
     if last is not None:
         st, ball, r, clip = last
         clip.to_bvh(out / "last_dodge.bvh")
-        t_d = r.t_dodge
-        write_animation(out / "last_dodge.html", clip, ball, title="dodge demo",
-                        dodge_window=(t_d - 0.3, t_d + 0.1),
-                        caption=f"path {r.path.tolist()}  p={r.p:.2f}  min distance "
-                                f"{r.min_distance * 100:.1f} cm  V={r.V:.3f}")
+        write_animation(out / "last_dodge.html", clip, ball, title="dodge demo", result=r,
+                        graph=g)
         print(f"\nwrote {out / 'last_dodge.bvh'} and {out / 'last_dodge.html'}")
     args.result = dict(graph=s, hits=int(hits_total), n=int(args.n), out=str(out))
     return 0 if hits_total == 0 else 1
