@@ -149,3 +149,20 @@ def test_engine_repr(engine, small_graph):
     assert "backend='numba'" in s and "with grids" in s and "30 fps" in s
     assert "clearance 0.02 m" in s and "object at" not in s
     assert repr(small_graph).startswith(f"MotionGraph({gs['nodes']} nodes")
+
+
+def test_joint_position_is_the_pose_as_it_stands(engine, small_graph):
+    """Engine.joint_position at a state = the synthesized motion's first frame there."""
+    from dodge.attack import Attack
+    st = engine.initial_state(transform=(0.4, -0.3, 0.7))
+    head = engine.joint_position(st, "head")
+    names = list(small_graph.skeleton.names)
+    j = [n.lower() for n in names].index("head")
+    ball = Attack.ball(origin=head + [0, 0, 6], target=head, speed=5.0, radius=0.06)
+    r = engine.dodge(st, ball)
+    assert r.found
+    clip = engine.synthesize(st, r)
+    assert np.allclose(clip.positions()[0, j], head, atol=1e-4)
+    assert engine.prepare(st, ball)["d_now"] < 0                     # it would hit
+    with pytest.raises(ValueError, match="no joint 'Tail'"):
+        engine.joint_position(st, "Tail")

@@ -164,6 +164,31 @@ class Engine:
     def initial_state(self, edge=None, transform=(0.0, 0.0, 0.0)) -> State:
         return initial_state(self.graph, edge, transform)
 
+    def joint_position(self, state: State, joint: str = "Head") -> np.ndarray:
+        """``(3,)`` float64 world metres of ``joint`` at ``state`` (the pose as it stands).
+
+        Interpolated between the two frames around ``state.time``, like the
+        body the search measures attacks against; ``joint`` is a joint name
+        (any case), e.g. to aim an attack: ``Attack.ball(origin=head + [0, 0, 6],
+        target=head, ...)``.
+        """
+        names = list(self.graph.skeleton.names)
+        low = [n.lower() for n in names]
+        if joint not in names and str(joint).lower() not in low:
+            raise ValueError(f"joint_position: no joint {joint!r} (the skeleton has "
+                             f"{', '.join(names)})")
+        j = names.index(joint) if joint in names else low.index(str(joint).lower())
+        state.check(self.graph)
+        o = self._frame_off
+        e = int(state.edge)
+        nf = int(o[e + 1] - o[e])
+        f = min(max(float(state.time) * self.fps, 0.0), nf - 1.0)
+        i0 = int(np.floor(f))
+        i1 = min(i0 + 1, nf - 1)
+        pos = self.graph.local_positions()
+        p = (1 - (f - i0)) * pos[o[e] + i0, j].astype(np.float64) + (f - i0) * pos[o[e] + i1, j]
+        return T2.apply_points(np.asarray(state.transform, np.float64), p[None])[0]
+
     def prepare(self, state: State, attack):
         """Query set-up (stage 1) for one query: see :func:`dodge.search.prepare.prepare_batch`."""
         att = attack.spheres if isinstance(attack, Attack) else validate_attack_array(attack)
