@@ -88,8 +88,8 @@ def coverage(mocap: Path) -> None:
         graph.save(gpath)
         rc = main(["coverage", "--graph", str(gpath), "--out", str(Path(tmp) / "coverage"),
                    "--no-progress", "--title",
-                   "CMU boxing graph (box-1+2, mirrored): share of balls survived and mean Vd; "
-                   "6 cm balls from 6 m at 4-7 m/s, 16 idle poses"])
+                   "CMU boxing graph (box-1+2, mirrored): 6 cm balls from 6 m at 4-7 m/s, "
+                   "16 idle poses"])
         if rc:
             raise SystemExit(rc)
         for ext in (".png", ".json"):

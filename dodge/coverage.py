@@ -260,10 +260,9 @@ def run_coverage(args) -> int:
             graph), states=len(set(cols["state"].tolist())), speeds_mps=list(args.speeds),
             distance_m=args.sweep_distance, radius_m=args.radius, seed=args.seed)
     line = summary_line(table)
-    title = args.title or f"coverage: {line}"
+    title = f"{args.title}\n{line}" if args.title else f"coverage: {line}"
     png, js = write_coverage(table, args.out, title=title, info=info)
-    print(f"{title}\n" if args.title else "", end="")
-    print(f"coverage: {line}\nwrote {png} and {js}")
+    print(f"{title}\nwrote {png} and {js}")
     return 0
 
 
