@@ -14,8 +14,10 @@ class DodgeResult:
     ----------
     found : bool -- a collision-free path was chosen
     reason : str -- why not, when not found ("" otherwise)
-    kind : str -- ``"dodge"`` (the path holds a dodge), ``"evade"`` (a plain
-        path that the attack misses; only from the full enumeration), or ``""``
+    kind : str -- ``"dodge"`` (the path holds a dodge and the attack passes
+        through its avoid region: Va < 1), ``"evade"`` (a safe path that the
+        attack misses otherwise), or ``""`` (not found).  ``_repr_html_`` gives
+        a small table (Jupyter)
     path : (n,) int32 edge ids after the current edge
     dodge_edge : int (-1 if none)
     p : float -- speed ratio; ``scaled_edges`` the edge ids it scales
