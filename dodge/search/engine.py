@@ -150,9 +150,44 @@ class Engine:
         if self.config.entries:
             evaluate_reactive(self, [q], False, BatchResult.empty(1), np.arange(1))
 
+    def __repr__(self) -> str:
+        cfg = self.config
+        gs = self.graph.summary()
+        size = f"{gs['nodes']} nodes, {gs['edges']} edges, {gs['dodges_kept']} dodges"
+        grids = "with grids" if self._has_grid else "no grids"
+        return (f"Engine({size}, {self.fps:g} fps, {grids}; backend={self.backend.name!r}; "
+                f"reactive entries {'on' if cfg.entries else 'off'}, horizon {cfg.horizon:g} s, "
+                f"p in [{cfg.p_min:g}, {cfg.p_max:g}], clearance {cfg.clearance:g} m, "
+                f"align={cfg.align!r})")
+
     # ------------------------------------------------------------------ helpers
     def initial_state(self, edge=None, transform=(0.0, 0.0, 0.0)) -> State:
         return initial_state(self.graph, edge, transform)
+
+    def joint_position(self, state: State, joint: str = "Head") -> np.ndarray:
+        """``(3,)`` float64 world metres of ``joint`` at ``state`` (the pose as it stands).
+
+        Interpolated between the two frames around ``state.time``, like the
+        body the search measures attacks against; ``joint`` is a joint name
+        (any case), e.g. to aim an attack: ``Attack.ball(origin=head + [0, 0, 6],
+        target=head, ...)``.
+        """
+        names = list(self.graph.skeleton.names)
+        low = [n.lower() for n in names]
+        if joint not in names and str(joint).lower() not in low:
+            raise ValueError(f"joint_position: no joint {joint!r} (the skeleton has "
+                             f"{', '.join(names)})")
+        j = names.index(joint) if joint in names else low.index(str(joint).lower())
+        state.check(self.graph)
+        o = self._frame_off
+        e = int(state.edge)
+        nf = int(o[e + 1] - o[e])
+        f = min(max(float(state.time) * self.fps, 0.0), nf - 1.0)
+        i0 = int(np.floor(f))
+        i1 = min(i0 + 1, nf - 1)
+        pos = self.graph.local_positions()
+        p = (1 - (f - i0)) * pos[o[e] + i0, j].astype(np.float64) + (f - i0) * pos[o[e] + i1, j]
+        return T2.apply_points(np.asarray(state.transform, np.float64), p[None])[0]
 
     def prepare(self, state: State, attack):
         """Query set-up (stage 1) for one query: see :func:`dodge.search.prepare.prepare_batch`."""
@@ -233,10 +268,13 @@ class Engine:
             raise ValueError(f"dodge_batch: block must be >= 1, got {block}")
         _add_ms(ms, "prepare", t)
         if n <= blk:
-            return self._dodge_block(states, atts, exhaustive, ms, 0)
-        from ..distributed import merge
-        return merge([self._dodge_block(states[a:a + blk], atts[a:a + blk], exhaustive, ms, a)
-                      for a in range(0, n, blk)])
+            out = self._dodge_block(states, atts, exhaustive, ms, 0)
+        else:
+            from ..distributed import merge
+            out = merge([self._dodge_block(states[a:a + blk], atts[a:a + blk], exhaustive, ms, a)
+                         for a in range(0, n, blk)])
+        out.fps = self.fps                   # so that out[i] can tell the scaled edges
+        return out
 
     def _dodge_block(self, states, atts, exhaustive, ms, first) -> BatchResult:
         """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages).

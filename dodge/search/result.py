@@ -14,8 +14,10 @@ class DodgeResult:
     ----------
     found : bool -- a collision-free path was chosen
     reason : str -- why not, when not found ("" otherwise)
-    kind : str -- ``"dodge"`` (the path holds a dodge), ``"evade"`` (a plain
-        path that the attack misses; only from the full enumeration), or ``""``
+    kind : str -- ``"dodge"`` (the path holds a dodge and the attack passes
+        through its avoid region: Va < 1), ``"evade"`` (a safe path that the
+        attack misses otherwise), or ``""`` (not found).  ``_repr_html_`` gives
+        a small table (Jupyter)
     path : (n,) int32 edge ids after the current edge
     dodge_edge : int (-1 if none)
     p : float -- speed ratio; ``scaled_edges`` the edge ids it scales
@@ -28,7 +30,7 @@ class DodgeResult:
     entry_t : float -- when a reactive entry leaves the current motion (s), NaN
         for a path through the graph's nodes
     counts : dict -- candidates at each stage
-    source : ``"grid"``, ``"full"`` or ``"exhaustive"``
+    source : ``"grid"``, ``"full"``, ``"exhaustive"`` or ``"reactive"``
     stage_ms : dict -- milliseconds per stage
     """
 
@@ -62,4 +64,10 @@ class DodgeResult:
             return f"DodgeResult(found=False, reason={self.reason!r}, source={self.source!r})"
         return (f"DodgeResult({self.kind}, path={self.path.tolist()}, p={self.p:.3f}, "
                 f"V={self.V:.4f} (Va={self.Va:.3f} Vd={self.Vd:.3f} Vt={self.Vt:.3f}), "
-                f"min_distance={self.min_distance:.3f} m, source={self.source!r})")
+                f"min_distance={self.min_distance:.3f} m, t_align={self.t_align:.3f} s, "
+                f"dodge_window=({self.dodge_window[0]:.3f}, {self.dodge_window[1]:.3f}) s, "
+                f"source={self.source!r})")
+
+    def _repr_html_(self) -> str:
+        from .glance import result_html
+        return result_html(self)
