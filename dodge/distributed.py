@@ -32,7 +32,8 @@ __all__ = ["ClusterRunner", "dodge_batch", "merge", "pack", "results_equal", "un
 
 RESULT_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
                  "t_align", "t_dodge", "dodge_edge", "source", "candidates", "after_timing",
-                 "after_pruning", "evaluated", "safe", "grid_candidates", "w_node", "dodge_window")
+                 "after_pruning", "evaluated", "safe", "grid_candidates", "w_node", "dodge_window",
+                 "safe_dodges")
 SEG_FIELDS = ("edge", "t0", "f0", "rate", "place")
 ENTRY_FIELDS = ("entry_seg", "entry_t", "blend_s")     # per chosen row; -1 / NaN: no entry
 PACKED_KEYS = frozenset(RESULT_FIELDS + ("path_offsets", "path_edges", "seg_rows", "seg_offsets",

@@ -55,6 +55,7 @@ class BatchResult:
     dodge_edge : int32 (-1 none); source : int8 index into ``SOURCES``
     dodge_window : (n, 2) float64 -- query seconds of the retimed dodge range (start, end)
     candidates, after_timing, after_pruning, evaluated, safe : int32 counts per stage
+    safe_dodges : int32 -- safe candidates that are dodges (Va < 1), whatever was chosen
     grid_candidates : int32 (the grid's count when the full enumeration followed)
     path_offsets (n+1,), path_edges : int32 CSR of the chosen paths
     seg_* : CSR of the chosen timelines (for synthesis), ``seg_offsets (n+1,)``
@@ -80,6 +81,7 @@ class BatchResult:
     after_pruning: np.ndarray = None
     evaluated: np.ndarray = None
     safe: np.ndarray = None
+    safe_dodges: np.ndarray = None
     grid_candidates: np.ndarray = None
     path_offsets: np.ndarray = None
     path_edges: np.ndarray = None
@@ -100,6 +102,7 @@ class BatchResult:
                    source=np.zeros(n, np.int8), candidates=np.zeros(n, np.int32),
                    after_timing=np.zeros(n, np.int32), after_pruning=np.zeros(n, np.int32),
                    evaluated=np.zeros(n, np.int32), safe=np.zeros(n, np.int32),
+                   safe_dodges=np.zeros(n, np.int32),
                    grid_candidates=np.zeros(n, np.int32), w_node=np.zeros((n, 3)),
                    dodge_window=f((n, 2), np.nan))
 
@@ -292,6 +295,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     qi = qidx[ii]
     out.evaluated[rows] = np.bincount(qi, minlength=nq)
     out.safe[rows] = np.bincount(qi[safe], minlength=nq)
+    sdod = safe & is_dodge[ii] & (Va[ii] < 1.0)
+    out.safe_dodges[rows] = np.bincount(qi[sdod], minlength=nq)
     had = out.after_pruning[rows] > 0
     out.reason[rows[had]] = ALL_HIT
     if not safe.any():
@@ -335,7 +340,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
 
 _ROW_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
                "t_align", "t_dodge", "dodge_edge", "source", "w_node", "dodge_window")
-_COUNT_FIELDS = ("candidates", "after_timing", "after_pruning", "evaluated", "safe")
+_COUNT_FIELDS = ("candidates", "after_timing", "after_pruning", "evaluated", "safe",
+                 "safe_dodges")
 
 
 def merge_rows(out: BatchResult, rows, sub: BatchResult) -> None:

@@ -59,7 +59,8 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
 def search_reactive(engine, qs, exhaustive, out: BatchResult) -> None:
     """The reactive search of a block: every alignment shift at once when ``exhaustive``;
     else the unshifted alignment first, and the other shifts only for the queries it
-    leaves without a dodge (the better of the two kept, by V)."""
+    leaves without a safe dodge candidate (the better of the two kept, by V).  Whether
+    the second round runs depends on safety and Va only, never on the weights."""
     n = len(qs)
     rows = np.arange(n)
     shifts = tuple(engine.config.align_shifts)
@@ -67,7 +68,7 @@ def search_reactive(engine, qs, exhaustive, out: BatchResult) -> None:
         evaluate_reactive(engine, qs, exhaustive, out, rows)
         return
     evaluate_reactive(engine, qs, False, out, rows, shifts[:1])
-    todo = np.nonzero(out.kind != 1)[0]
+    todo = np.nonzero(out.safe_dodges == 0)[0]
     if todo.size:
         sub = BatchResult.empty(todo.size)
         evaluate_reactive(engine, [qs[i] for i in todo], False, sub, np.arange(todo.size),
