@@ -297,7 +297,10 @@ def main(argv=None) -> int:
     except (DodgeError, FileNotFoundError, FileExistsError, ValueError, KeyError) as e:
         print(f"dodge {args.cmd}: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as exc:
+        from .score import _is_interrupt        # Ctrl-C inside numba: a SystemError
+        if not _is_interrupt(exc):
+            raise
         print(f"dodge {args.cmd}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:          # `dodge ... | head`: the reader left; no traceback

@@ -529,7 +529,11 @@ def run_score(args) -> int:
             close = getattr(runner, "close", None)
             if close is not None:
                 close()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as exc:
+        # Ctrl-C inside a compiled (numba) call surfaces as a SystemError whose cause is
+        # the KeyboardInterrupt; any other SystemError is a real error
+        if not _is_interrupt(exc):
+            raise
         done = stats.get("resumed", 0) + stats.get("computed", 0)
         what = (f"{done} of {stats['n']} queries are saved in {cdir}" if stats
                 else f"interrupted while {stage}; nothing was scored yet")
@@ -567,6 +571,17 @@ def add_parser(sub):
     add_output_args(p)
     p.set_defaults(func=run_score)
     return p
+
+
+def _is_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` is, or was caused by, a KeyboardInterrupt (Ctrl-C)."""
+    seen = 0
+    while exc is not None and seen < 8:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return False
 
 
 def main(argv=None) -> int:

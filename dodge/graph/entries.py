@@ -12,7 +12,8 @@ What is precomputed here (graph arrays, saved with the graph):
 
 ``entry_dodge_edge (D,) int32``
     The dodge edges (graph edge ids) that can be entered.
-``runup_offsets (D+1,) int32``, ``runup_edge``, ``runup_frame``, ``runup_k (R,) int32``, ``runup_place (R, 4) float32``
+``runup_offsets (D+1,) int32``, ``runup_edge``, ``runup_frame``, ``runup_k (R,) int32``,
+``runup_place (R, 4) float32``
     CSR per dodge of its run-up entry frames: the graph edge and the local
     frame of the entry frame, ``k`` = frames before the dodge start, and the
     placement ``(c, s, tx, tz)`` of that edge's local frame in the dodge

@@ -22,7 +22,6 @@ from .. import transform2d as T2
 from ..attack import Attack, validate_attack_array
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from ..kernel_cache import compile_notice
-from . import timing as TM
 from .config import SearchConfig
 from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed,
                    grid_path_table)
@@ -388,7 +387,7 @@ class Engine:
         """Row ``i`` of a :class:`BatchResult` as a :class:`DodgeResult`."""
         counts = dict(candidates=int(out.candidates[i]), after_timing=int(out.after_timing[i]),
                       after_pruning=int(out.after_pruning[i]), evaluated=int(out.evaluated[i]),
-                      safe=int(out.safe[i]))
+                      safe=int(out.safe[i]), safe_dodges=int(out.safe_dodges[i]))
         if out.grid_candidates[i]:
             counts["grid_candidates"] = int(out.grid_candidates[i])
         src = SOURCES[int(out.source[i])]

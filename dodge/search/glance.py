@@ -36,7 +36,7 @@ def batch_row(out, i: int, fps: float | None = None):
     i %= max(n, 1)
     counts = dict(candidates=int(out.candidates[i]), after_timing=int(out.after_timing[i]),
                   after_pruning=int(out.after_pruning[i]), evaluated=int(out.evaluated[i]),
-                  safe=int(out.safe[i]))
+                  safe=int(out.safe[i]), safe_dodges=int(out.safe_dodges[i]))
     if out.grid_candidates[i]:
         counts["grid_candidates"] = int(out.grid_candidates[i])
     src = SOURCES[int(out.source[i])]
