@@ -171,3 +171,16 @@ def test_attach_entries_follows_its_threshold(boxing_graph):
     finally:
         g.arrays.update(saved)
         g.meta["entries"] = meta
+
+
+def test_two_thread_enumeration_gives_the_same_batch(eng, monkeypatch):
+    """Large batches enumerate in two threads; the result is the one-call result."""
+    import dodge.search.reactive_eval as RE
+    from dodge.distributed import results_equal
+    states = default_moments(eng, 300, seed=21)
+    balls = make_balls(eng, states, seed=21)
+    monkeypatch.setattr(RE, "PARALLEL_MIN", 10 ** 9)
+    one = eng.dodge_batch(states, balls)
+    monkeypatch.setattr(RE, "PARALLEL_MIN", 2)
+    two = eng.dodge_batch(states, balls)
+    assert results_equal(one, two)

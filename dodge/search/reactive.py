@@ -67,7 +67,7 @@ def _apply(p, x, z):
     return c * x + s * z + tx, -s * x + c * z + tz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                        fo, edge_end, edge_next, runup_flags, frame_root, entry_k, entry_place,
                        entry_dodge_edge, runup_off, runup_edge, runup_frame, runup_k, runup_place,

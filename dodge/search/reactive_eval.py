@@ -1,12 +1,16 @@
 """Stages 2–5 for the reactive candidates of a batch (see :mod:`dodge.search.reactive`).
 
-The candidates of all queries are enumerated in one numba call, those whose
+The candidates of all queries are enumerated in one numba call (two, in two
+threads, for large batches: the same arrays in the same order), those whose
 entry blend meets the attack are dropped (counted as not retimable), and
 the rest go through the same pruning, distance and choice as graph paths
 (:func:`dodge.search.batch.evaluate_timelines`).
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
+import numba as nb
 import numpy as np
 
 from .batch import NO_PATH, NO_TIMING, BatchResult, evaluate_timelines, merge_rows
@@ -31,15 +35,32 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
     att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int64)
     att = np.ascontiguousarray(np.concatenate(atts), np.float64)
     per = 0 if exhaustive else int(cfg.per_dodge)
-    (cq, dedge, p, tau, blend_ok, seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dwin,
-     dplace, end_t, path_off, path_edges, entry_seg) = enumerate_reactive(
-        q_edge, q_f0, q_place, q_target, att, att_off, rx["fo"], rx["edge_end"], rx["edge_next"],
-        rx["runup_flags"], rx["frame_root"], rx["entry_k"], rx["entry_place"],
-        rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
-        rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
-        engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps, cfg.align == "arrival",
-        per, engine.blend_s, engine._reach, cfg.clearance, engine._top,
-        np.asarray(cfg.align_shifts if shifts is None else shifts, np.float64))
+    sh = np.asarray(cfg.align_shifts if shifts is None else shifts, np.float64)
+
+    def enum(lo, hi):
+        a0, a1 = att_off[lo], att_off[hi]
+        return enumerate_reactive(
+            q_edge[lo:hi], q_f0[lo:hi], q_place[lo:hi], q_target[lo:hi], att[a0:a1],
+            att_off[lo:hi + 1] - a0, rx["fo"], rx["edge_end"], rx["edge_next"],
+            rx["runup_flags"], rx["frame_root"], rx["entry_k"], rx["entry_place"],
+            rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
+            rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
+            engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps,
+            cfg.align == "arrival", per, engine.blend_s, engine._reach, cfg.clearance,
+            engine._top, sh)
+
+    if nq >= PARALLEL_MIN and nb.get_num_threads() > 1:
+        # the enumeration is serial numba without the GIL: two halves in two threads,
+        # concatenated in query order (the same arrays as one call)
+        mid = nq // 2
+        with ThreadPoolExecutor(2) as ex:
+            parts = list(ex.map(lambda r: enum(*r), ((0, mid), (mid, nq))))
+        parts[1] = (parts[1][0] + mid,) + tuple(parts[1][1:])
+        (cq, dedge, p, tau, blend_ok, seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place,
+         dwin, dplace, end_t, path_off, path_edges, entry_seg) = _concat(parts)
+    else:
+        (cq, dedge, p, tau, blend_ok, seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place,
+         dwin, dplace, end_t, path_off, path_edges, entry_seg) = enum(0, nq)
     out.candidates[rows] += np.bincount(cq, minlength=nq).astype(np.int32)
     out.t_align[rows] = q_target
     out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
@@ -54,6 +75,22 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
                        seg_place, dwin, dplace, end_t, path_off, path_edges, exhaustive, out,
                        rows, entry_seg=entry_seg, entry_tau=tau,
                        prune=cfg.prune_entries and not exhaustive, alive=blend_ok)
+
+
+#: batches of at least this many queries enumerate their candidates in two threads
+PARALLEL_MIN = 256
+
+
+def _concat(parts):
+    """Concatenate :func:`enumerate_reactive` outputs of consecutive query ranges."""
+    a, b = parts
+    out = []
+    for k in range(len(a)):
+        if k in (5, 14):                      # CSR offsets: shift the second part's
+            out.append(np.concatenate([a[k], b[k][1:] + a[k][-1]]).astype(a[k].dtype))
+        else:
+            out.append(np.concatenate([a[k], b[k]]))
+    return tuple(out)
 
 
 def search_reactive(engine, qs, exhaustive, out: BatchResult) -> None:
