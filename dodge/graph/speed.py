@@ -23,29 +23,6 @@ FLAG_NAMES = {SLOW: "slow", FAST: "fast", STATIC: "static", SPEEDUP_OK: "speedup
               SLOWDOWN_OK: "slowdown_ok", TRANSITION: "transition"}
 
 
-def window_motion(p: np.ndarray, w: int) -> float:
-    """Largest distance (m) any point moves between two frames ≤ ``w`` apart.
-
-    ``p`` is ``(n, k, 3)`` metres (n frames, k effectors, edge frame).
-    """
-    n = p.shape[0]
-    best = 0.0
-    for lag in range(1, min(w, n - 1) + 1):
-        d = np.linalg.norm(p[lag:] - p[:-lag], axis=-1)
-        best = max(best, float(d.max()))
-    return best
-
-
-def total_motion(p: np.ndarray) -> float:
-    """Largest distance (m) between any two frames of any one effector."""
-    n = p.shape[0]
-    best = 0.0
-    for a in range(0, n, 512):  # chunked so long edges stay in bounded memory
-        d = np.linalg.norm(p[a:a + 512, None] - p[None, :], axis=-1)
-        best = max(best, float(d.max()) if d.size else 0.0)
-    return best
-
-
 def speed_flags(eff_pos: np.ndarray, frame_offsets: np.ndarray, fps: float, cfg) -> np.ndarray:
     """``(E,)`` uint8 flag bits for every edge, each edge measured on its own frames.
 

@@ -27,8 +27,9 @@ from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed
                    grid_path_table)
 from .paths import PathTable, enumerate_paths
 from .prepare import prepare_batch
-from .batch import KINDS, SOURCES, BatchResult, evaluate_batch, finish, merge_rows
+from .batch import SOURCES, BatchResult, evaluate_batch, finish, merge_rows
 from .reactive_eval import evaluate_reactive, search_reactive
+from .glance import batch_row
 from .result import DodgeResult
 from .state import State, initial_state
 
@@ -384,33 +385,8 @@ class Engine:
         return table, qidx, src
 
     def result(self, out: BatchResult, i: int) -> DodgeResult:
-        """Row ``i`` of a :class:`BatchResult` as a :class:`DodgeResult`."""
-        counts = dict(candidates=int(out.candidates[i]), after_timing=int(out.after_timing[i]),
-                      after_pruning=int(out.after_pruning[i]), evaluated=int(out.evaluated[i]),
-                      safe=int(out.safe[i]), safe_dodges=int(out.safe_dodges[i]))
-        if out.grid_candidates[i]:
-            counts["grid_candidates"] = int(out.grid_candidates[i])
-        src = SOURCES[int(out.source[i])]
-        if not out.found[i]:
-            return DodgeResult(False, reason=out.reason_text(i), source=src, counts=counts,
-                               t_align=float(out.t_align[i]))
-        ch = out.seg["chosen"][i]
-        path = ch["path"]
-        pk = float(out.p[i])
-        seg = {k: ch[k] for k in ("edge", "t0", "f0", "rate", "place", "end_t")}
-        for k in ("entry_seg", "entry_t", "blend_s"):
-            if k in ch:
-                seg[k] = ch[k]
-        seg["w_node"] = out.w_node[i].copy()
-        sc = np.abs(ch["rate"] - self.fps) > 1e-9
-        scaled = np.unique(ch["edge"][sc]).astype(np.int32)
-        return DodgeResult(
-            True, kind=KINDS[int(out.kind[i])], path=path, dodge_edge=int(out.dodge_edge[i]),
-            p=pk, scaled_edges=scaled, Va=float(out.Va[i]), Vd=float(out.Vd[i]),
-            Vt=float(out.Vt[i]), V=float(out.V[i]), min_distance=float(out.min_distance[i]),
-            t_min=float(out.t_min[i]), t_align=float(out.t_align[i]),
-            t_dodge=float(out.t_dodge[i]), counts=counts, source=src, segments=seg,
-            dodge_window=(float(out.dodge_window[i, 0]), float(out.dodge_window[i, 1])))
+        """Row ``i`` of a :class:`BatchResult` as a :class:`DodgeResult` (at this graph's rate)."""
+        return batch_row(out, i, fps=self.fps)
 
     def evaluate(self, q, table: PathTable, exhaustive=False) -> DodgeResult:
         """Stages 3–5 for one prepared query and a candidate table."""

@@ -182,43 +182,11 @@ def _touched_nearest(att, node_cells, cell, half, nx, ny):
     """Index into ``node_cells`` of the touched non-empty cell nearest the character, or -1.
 
     ``att (K, 5)`` attack spheres in the node frame; nearest = smallest
-    horizontal distance of the cell centre from the root axis (ties: lower y, then id).
+    horizontal distance of the cell centre from the root axis (ties: lower y,
+    then the first found): the first of :func:`_touched_cells`.
     """
-    best = -1
-    best_d = 1e30
-    n = node_cells.shape[0]
-    if n == 0:
-        return -1
-    for k in range(att.shape[0]):
-        x, y, z, r = att[k, 0], att[k, 1], att[k, 2], att[k, 3]
-        ix0 = max(0, int(np.floor((x - r + half) / cell)))
-        ix1 = min(nx - 1, int(np.floor((x + r + half) / cell)))
-        iz0 = max(0, int(np.floor((z - r + half) / cell)))
-        iz1 = min(nx - 1, int(np.floor((z + r + half) / cell)))
-        iy0 = max(0, int(np.floor((y - r) / cell)))
-        iy1 = min(ny - 1, int(np.floor((y + r) / cell)))
-        for iy in range(iy0, iy1 + 1):
-            for iz in range(iz0, iz1 + 1):
-                for ix in range(ix0, ix1 + 1):
-                    # sphere-box test
-                    bx0 = ix * cell - half
-                    bz0 = iz * cell - half
-                    by0 = iy * cell
-                    dx = max(bx0 - x, 0.0, x - (bx0 + cell))
-                    dy = max(by0 - y, 0.0, y - (by0 + cell))
-                    dz = max(bz0 - z, 0.0, z - (bz0 + cell))
-                    if dx * dx + dy * dy + dz * dz > r * r:
-                        continue
-                    cid = (iy * nx + iz) * nx + ix
-                    j = np.searchsorted(node_cells, cid)
-                    if j < n and node_cells[j] == cid:
-                        cx = (ix + 0.5) * cell - half
-                        cz = (iz + 0.5) * cell - half
-                        d = np.sqrt(cx * cx + cz * cz) + 1e-6 * iy
-                        if d < best_d:
-                            best_d = d
-                            best = j
-    return best
+    order, _ = _touched_cells(att, node_cells, cell, half, nx, ny)
+    return order[0] if order.shape[0] else -1
 
 
 def grid_candidates(a, node: int, att_node: np.ndarray, grid: GridConfig) -> np.ndarray:

@@ -34,6 +34,7 @@ import numba as nb
 import numpy as np
 
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
+from .timing import _place
 
 #: metres added to the blend screen: synthesis moves the root during a blend to keep the
 #: support foot planted (:func:`dodge.search.synth.sample_segments`), by less than this
@@ -41,14 +42,14 @@ BLEND_MARGIN = 0.3
 
 
 @nb.njit(cache=True, inline="always")
-def _compose(p, e0, e1, e2):
-    """Placement ``p`` (c, s, tx, tz) composed with an end transform (dx, dz, dyaw)."""
-    c, s, tx, tz = p
-    x = c * e0 + s * e1 + tx
-    z = -s * e0 + c * e1 + tz
-    cy = math.cos(e2)
-    sy = math.sin(e2)
-    return (c * cy - s * sy, s * cy + c * sy, x, z)
+def _put_seg(seg_edge, seg_t0, seg_f0, seg_rate, seg_place, j, e, t, f0, rate, pl):
+    """Write segment ``j`` of the timelines (edge, start s, start frame, rate, placement)."""
+    seg_edge[j] = e
+    seg_t0[j] = t
+    seg_f0[j] = f0
+    seg_rate[j] = rate
+    for m in range(4):
+        seg_place[j, m] = pl[m]
 
 
 @nb.njit(cache=True, inline="always")
@@ -110,7 +111,7 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
         if n + 1 > cap:
             cap *= 2
             cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
-            cp = _growf(cp, cap); ctau = _growf(ctau, cap); cg = _grow(cg, cap)
+            cp = _grow(cp, cap); ctau = _grow(ctau, cap); cg = _grow(cg, cap)
             cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
             csh = _grow(csh, cap)
         csh[n] = 0
@@ -132,7 +133,8 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                 nx = edge_next[e]
                 if nx < 0:
                     break
-                pl = _compose(pl, edge_end[e, 0], edge_end[e, 1], edge_end[e, 2])
+                pl = _place(pl[0], pl[1], pl[2], pl[3], edge_end[e, 0], edge_end[e, 1],
+                            edge_end[e, 2])
                 f -= nf
                 e = nx
                 n_cont += 1
@@ -170,7 +172,7 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                     if n + 1 > cap:
                         cap *= 2
                         cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
-                        cp = _growf(cp, cap); ctau = _growf(ctau, cap); cg = _grow(cg, cap)
+                        cp = _grow(cp, cap); ctau = _grow(ctau, cap); cg = _grow(cg, cap)
                         cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
                         csh = _grow(csh, cap)
                     cq[n] = i; cd[n] = d; cr[n] = r; cp[n] = pk; ctau[n] = tau; cg[n] = g
@@ -253,19 +255,15 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
         f0 = q_f0[i]
         n_cont = cci[k] if cd[k] >= 0 else seg_off[k + 1] - seg_off[k] - 1
         for c in range(n_cont + 1):
-            seg_edge[j] = e
-            seg_t0[j] = t
-            seg_f0[j] = f0
-            seg_rate[j] = fps
-            for m in range(4):
-                seg_place[j, m] = pl[m]
+            _put_seg(seg_edge, seg_t0, seg_f0, seg_rate, seg_place, j, e, t, f0, fps, pl)
             j += 1
             if c > 0:
                 path_edges[pj] = e
                 pj += 1
             t += (fo[e + 1] - fo[e] - f0) / fps
             if c < n_cont:
-                pl = _compose(pl, edge_end[e, 0], edge_end[e, 1], edge_end[e, 2])
+                pl = _place(pl[0], pl[1], pl[2], pl[3], edge_end[e, 0], edge_end[e, 1],
+                            edge_end[e, 2])
                 e = edge_next[e]
                 f0 = 0.0
         if cd[k] < 0:
@@ -293,27 +291,18 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
         for c in range(chain_off[r], chain_off[r + 1]):
             ce = chain_edge[c]
             fstart = runup_frame[r] if c == chain_off[r] else 0
-            seg_edge[j] = ce
-            seg_t0[j] = t
-            seg_f0[j] = fstart
-            seg_rate[j] = rate
-            for m in range(4):
-                seg_place[j, m] = plc[m]
+            _put_seg(seg_edge, seg_t0, seg_f0, seg_rate, seg_place, j, ce, t, fstart, rate, plc)
             j += 1
             path_edges[pj] = ce
             pj += 1
             if ce != de:
                 t += (fo[ce + 1] - fo[ce] - fstart) / rate
-                plc = _compose(plc, edge_end[ce, 0], edge_end[ce, 1], edge_end[ce, 2])
+                plc = _place(plc[0], plc[1], plc[2], plc[3], edge_end[ce, 0], edge_end[ce, 1],
+                             edge_end[ce, 2])
             else:
                 t += (s_loc - fstart) / rate
                 # the dodge at its own speed from its start frame
-                seg_edge[j] = de
-                seg_t0[j] = t
-                seg_f0[j] = s_loc
-                seg_rate[j] = fps
-                for m in range(4):
-                    seg_place[j, m] = plc[m]
+                _put_seg(seg_edge, seg_t0, seg_f0, seg_rate, seg_place, j, de, t, s_loc, fps, plc)
                 j += 1
                 dwin[k, 0] = t + dodge_t[de, 0] - s_loc / fps
                 dwin[k, 1] = t + dodge_t[de, 1] - s_loc / fps
@@ -348,13 +337,6 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
 
 @nb.njit(cache=True)
 def _grow(a, cap):
-    out = np.empty(cap, a.dtype)
-    out[:a.shape[0]] = a
-    return out
-
-
-@nb.njit(cache=True)
-def _growf(a, cap):
     out = np.empty(cap, a.dtype)
     out[:a.shape[0]] = a
     return out

@@ -155,12 +155,3 @@ def build_timelines(path_offsets, path_edges, p, edge_dur, edge_flags, edge_end,
         end_t[k] = t
     return (seg_offsets, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dodge_win,
             dodge_place, end_t)
-
-
-def scalable_mask(flags: np.ndarray, p: float) -> np.ndarray:
-    """Which edges (by flag bits) a ratio ``p`` scales."""
-    if p > 1:
-        return (flags & SPEEDUP_OK) != 0
-    if p < 1:
-        return (flags & SLOWDOWN_OK) != 0
-    return np.zeros(flags.shape, bool)
