@@ -132,25 +132,32 @@ def test_chunks_of_other_inputs_are_refused(engine, queries, tmp_path, monkeypat
     assert res.n == len(states)
 
 
-def test_killed_subprocess_then_resumed(graph_file, tmp_path):
-    out = tmp_path / "killed"
-    args = ["--graph", str(graph_file), "--out", str(out), "--chunk-size", "1"] + SWEEP_ARGS
-    env = dict(os.environ)
-    proc = subprocess.Popen([sys.executable, "-m", "dodge.score"] + args, env=env,
+def _score_until_chunks(args, out, sig, chunks=3):
+    """Run ``dodge score ARGS`` in a subprocess and send it ``sig`` once ``chunks`` chunk
+    files exist; returns ``(proc, stdout, stderr)`` after it has ended."""
+    proc = subprocess.Popen([sys.executable, "-m", "dodge.score"] + args, env=dict(os.environ),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     cdir = output_paths(out)[2]
     t0 = time.time()
     try:
         while time.time() - t0 < 120 and proc.poll() is None:
-            if len(_chunks(cdir)) >= 3:
-                os.kill(proc.pid, signal.SIGKILL)
+            if len(_chunks(cdir)) >= chunks:
+                os.kill(proc.pid, sig)
                 break
             time.sleep(0.001)
-        proc.wait(timeout=60)
+        so, se = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()[-2000:]
+    return proc, so, se
+
+
+def test_killed_subprocess_then_resumed(graph_file, tmp_path):
+    out = tmp_path / "killed"
+    args = ["--graph", str(graph_file), "--out", str(out), "--chunk-size", "1"] + SWEEP_ARGS
+    proc, _, err = _score_until_chunks(args, out, signal.SIGKILL)
+    cdir = output_paths(out)[2]
+    assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
     done = len(_chunks(cdir))
     total = 6 * 3 * 2 * 2
     assert 3 <= done < total
@@ -274,20 +281,8 @@ def test_sigint_saves_prints_resume_and_exits_130(graph_file, tmp_path, capsys):
     its own work in the rate."""
     out = tmp_path / "int"
     args = ["--graph", str(graph_file), "--out", str(out), "--chunk-size", "1"] + SWEEP_ARGS
-    proc = subprocess.Popen([sys.executable, "-m", "dodge.score"] + args, env=dict(os.environ),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc, _, err = _score_until_chunks(args, out, signal.SIGINT)
     cdir = output_paths(out)[2]
-    t0 = time.time()
-    try:
-        while time.time() - t0 < 120 and proc.poll() is None:
-            if len(_chunks(cdir)) >= 3:
-                os.kill(proc.pid, signal.SIGINT)
-                break
-            time.sleep(0.001)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     err = err.decode()
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err

@@ -29,6 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import transform2d as T2
+from ..graph.speed import SPEEDUP_OK
+
 ARRIVAL_BINS = (0.0, 0.3, 0.45, 0.6, 0.9, np.inf)
 
 
@@ -81,7 +84,6 @@ def earliest_reactive(engine, state, horizon=2.0):
         if ok.size:
             r = a["runup_offsets"][ok] + k[ok]
             fl = a["runup_flags"][r]
-            from ..graph.speed import SPEEDUP_OK
             p = np.where(fl & SPEEDUP_OK, pmax, 1.0)
             t = tau + a["runup_k"][r] / (fps * p) + peak[ok]
             best = min(best, float(t.min()))
@@ -92,7 +94,6 @@ def earliest_reactive(engine, state, horizon=2.0):
 
 def earliest_graph(engine, state, horizon=2.0):
     """Seconds to the earliest dodge peak through the graph's nodes (the paper's paths)."""
-    from ..graph.speed import SPEEDUP_OK
     from ..search.paths import enumerate_paths
     g = engine.graph
     a = g.arrays
@@ -113,7 +114,6 @@ def earliest_graph(engine, state, horizon=2.0):
 
 def _static_clip(engine, state):
     """A one-frame clip of the pose at ``state`` (world frame), held."""
-    from .. import transform2d as T2
     from ..motion import quat as Q
     from ..motion.skeleton import Clip
     g = engine.graph
@@ -144,7 +144,6 @@ def make_balls(engine, states, seed, distance=(2.5, 6.0), speed=(5.0, 14.0), rad
         o = g.arrays["frame_offsets"][st.edge]
         f = min(int(round(st.time * engine.fps)), int(g.edge_nframes[st.edge]) - 1)
         j = (head, chest, hips)[rng.integers(3)]
-        from .. import transform2d as T2
         tg.append(T2.apply_points(np.asarray(st.transform), pos[o + f, j]))
     return random_balls(len(states), seed=seed + 7, targets=np.array(tg), distance=distance,
                         speed=speed, radius=radius, height=(0.8, 2.0))

@@ -289,6 +289,11 @@ def find_transitions(positions_list, fps: float, config: TransitionConfig | None
         parts = map_tiles(scheduler, lib, tl, n, cfg.threshold, cfg.backend)
     st["seconds_tiles"] = time.perf_counter() - t
     found = _found_from_global(lib, parts, st)
+    return _finish(found, clips, K, wj, wk, st, t_all)
+
+
+def _finish(found, clips, K, wj, wk, st, t_all):
+    """The found local minima as :class:`Transitions` (aligned), with the stage times."""
     t = time.perf_counter()
     out = _assemble(found, clips, K, wj, wk)
     st["seconds_align"] = time.perf_counter() - t
@@ -342,12 +347,7 @@ def find_transitions_pairwise(positions_list, fps: float,
                                  ok[a], ok[b], st)
                     if hit is not None:
                         found.append((a, b) + hit)
-    t = time.perf_counter()
-    out = _assemble(found, clips, K, wj, wk)
-    st["seconds_align"] = time.perf_counter() - t
-    st["kept"] = len(out[0])
-    st["seconds_total"] = time.perf_counter() - t_all
-    return Transitions(*out, K=K, stats=st)
+    return _finish(found, clips, K, wj, wk, st, t_all)
 
 
 def _block(A, B, same, r0, r1, c0, c1, NA, NB, n, K, wj, wk, cfg, oka, okb, st):
