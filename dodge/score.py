@@ -574,13 +574,17 @@ def add_parser(sub):
 
 
 def _is_interrupt(exc: BaseException) -> bool:
-    """Whether ``exc`` is, or was caused by, a KeyboardInterrupt (Ctrl-C)."""
-    seen = 0
-    while exc is not None and seen < 8:
+    """Whether ``exc`` is, or was caused by, a KeyboardInterrupt (Ctrl-C).
+
+    Ctrl-C inside a compiled numba call can surface as a long chain of SystemErrors
+    (one per nested helper numba unpickles), so the whole chain is walked, once per
+    exception (chains can be cyclic)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
         if isinstance(exc, KeyboardInterrupt):
             return True
+        seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
-        seen += 1
     return False
 
 

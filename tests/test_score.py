@@ -322,3 +322,20 @@ def test_interrupt_while_making_queries_says_nothing_was_scored(graph_file, tmp_
     err = capsys.readouterr().err
     assert "while making the queries; nothing was scored yet; resume with: dodge score" in err
     assert not output_paths(tmp_path / "g")[0].exists()
+
+
+def test_interrupt_seen_through_a_long_chain_of_system_errors():
+    """Ctrl-C inside numba surfaces as a SystemError whose cause is another SystemError,
+    ten or more deep (seen in CI); the interrupt is still recognised, a cycle ends the walk,
+    and a SystemError without an interrupt behind it is not taken for one."""
+    from dodge.score import _is_interrupt
+    exc = KeyboardInterrupt()
+    for _ in range(40):
+        nxt = SystemError("returned a result with an exception set")
+        nxt.__cause__ = exc
+        exc = nxt
+    assert _is_interrupt(exc)
+    a, b = SystemError("a"), SystemError("b")
+    a.__cause__, b.__cause__ = b, a
+    assert not _is_interrupt(a)
+    assert not _is_interrupt(SystemError("plain"))
