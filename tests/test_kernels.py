@@ -406,6 +406,37 @@ def test_pair_min_distance_stop_below(backend, ref, seed):
         backend.pair_min_distance(*args, stop_below="x")
 
 
+@pytest.mark.parametrize("seed", [0, 3])
+@pytest.mark.parametrize("P", [30, 120])          # serial twin and parallel kernel (numba)
+def test_pair_min_distance_caps(backend, ref, seed, P):
+    """``caps``: pairs beyond their cap are reported as ``+inf``/NaN/-1, the others exactly
+    (together with ``stop_below``, as the search calls it)."""
+    args = distance_inputs(seed, P=P, A=6, E=6, B=12)
+    exact = ref.pair_min_distance(*args)
+    rng = np.random.default_rng(seed)
+    fin = exact[0][np.isfinite(exact[0])]
+    caps = rng.uniform(float(fin.min()), float(fin.max()), len(exact[0]))
+    caps[::7] = np.inf
+    stop = float(np.quantile(fin, 0.2))
+    want = ref.pair_min_distance(*args, stop_below=stop, caps=caps)
+    from dodge.backends.numpy_ref import mark_capped, mark_stopped
+    for w, m in zip(want, mark_capped(mark_stopped(tuple(x.copy() for x in exact), stop), caps)):
+        assert np.array_equal(w, m, equal_nan=True)
+    far = exact[0].astype(np.float64) > caps
+    assert far.any() and (~far & (exact[0] >= stop)).any()
+    got = backend.pair_min_distance(*args, stop_below=stop, caps=caps)
+    # a pair within the tolerance of its cap or of stop may fall on either side
+    edge = ((np.abs(exact[0].astype(np.float64) - caps) <= 1e-5)
+            | (np.abs(exact[0].astype(np.float64) - stop) <= 1e-5))
+    assert_same(got[0][~edge], want[0][~edge], f"min_dist {backend.name}")
+    for g, w in zip(got[1:], want[1:]):
+        same = (g == w) | (np.isnan(g) & np.isnan(w)) if g.dtype.kind == "f" else g == w
+        near_tie = (exact[0] >= stop) & ~far       # exact pairs may pick a near-tie sphere
+        assert (same | edge | near_tie).all()
+    with pytest.raises(ValueError, match="caps"):
+        backend.pair_min_distance(*args, caps=caps[:-1])
+
+
 def test_pair_min_distance_hand_case(backend):
     """One body sphere moving along local +x, 1 m per frame, played at 1 frame/s."""
     es = np.array([[[f, 1.0, 0.0, 0.1]] for f in range(5)], F32)  # (5, 1, 4)

@@ -305,7 +305,7 @@ class Backend:
 
     def pair_min_distance(self, att_spheres, att_offsets, edge_spheres, edge_frame_offsets,
                           seg_offsets, seg_edge, seg_t0, seg_f0, seg_rate, seg_placement,
-                          pair_attack, stop_below=None):
+                          pair_attack, stop_below=None, caps=None):
         """Minimum signed distance between each pair's attack and its time-warped body.
 
         Parameters
@@ -339,6 +339,12 @@ class Backend:
             end may stop that pair at the first distance below it; every other
             pair is exact.  The search passes its clearance: a hit candidate
             needs no exact distance.
+        caps : (P,) float, metres, or None
+            When given, a pair whose minimum distance exceeds its cap is
+            reported only as beyond it (distance ``+inf``, time NaN, indices -1)
+            and a back end may skip every attack sphere that cannot come within
+            the cap; pairs at or below their cap are exact.  The search passes
+            the largest distance at which a candidate could still be chosen.
 
         For an attack sphere at time ``t`` the segment is the last with
         ``seg_t0 <= t`` (the first if ``t`` precedes all); the frame
@@ -366,7 +372,15 @@ class Backend:
                                  f"got {stop_below!r}") from None
             if np.isnan(stop_below):
                 raise ValueError("pair_min_distance: stop_below is NaN")
-        return self.impl.pair_min_distance(*args, stop_below=stop_below)
+        if caps is not None:
+            caps = np.asarray(caps, np.float64)
+            if caps.shape != (len(args[10]),):
+                raise ValueError(f"pair_min_distance: caps must have shape ({len(args[10])},) "
+                                 f"(one per pair), got {caps.shape}")
+            if np.isnan(caps).any():
+                raise ValueError(f"pair_min_distance: caps[{int(np.argmax(np.isnan(caps)))}] "
+                                 f"is NaN")
+        return self.impl.pair_min_distance(*args, stop_below=stop_below, caps=caps)
 
 
 def _opencl_auto_device():

@@ -31,7 +31,7 @@ import numpy as np
 from numba import config, njit, prange
 
 from ..engine.masks import MaskTables
-from .numpy_ref import mark_stopped
+from .numpy_ref import mark_capped, mark_stopped
 
 __all__ = ["NumbaBackend"]
 
@@ -300,6 +300,41 @@ def _block_bounds(es, blk, out):
             out[f, i, 3] = R * (1.0 + 1e-6) + 1e-6
 
 
+@njit(cache=True)
+def _edge_bounds(fb, e_off, out):
+    """Bounding sphere of each edge's frames, from the frame bounds ``fb (TF, 4)``:
+    ``out (E, 4)`` float64 centre (edge-local), radius (padded like the frame bounds)."""
+    E = e_off.shape[0] - 1
+    for e in range(E):
+        lo = e_off[e]
+        hi = e_off[e + 1]
+        if hi <= lo:
+            out[e, 0] = 0.0
+            out[e, 1] = 0.0
+            out[e, 2] = 0.0
+            out[e, 3] = np.inf
+            continue
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for f in range(lo, hi):
+            cx += fb[f, 0]
+            cy += fb[f, 1]
+            cz += fb[f, 2]
+        cx /= hi - lo
+        cy /= hi - lo
+        cz /= hi - lo
+        R = 0.0
+        for f in range(lo, hi):
+            d = math.sqrt((fb[f, 0] - cx) ** 2 + (fb[f, 1] - cy) ** 2
+                          + (fb[f, 2] - cz) ** 2) + fb[f, 3]
+            R = max(R, d)
+        out[e, 0] = cx
+        out[e, 1] = cy
+        out[e, 2] = cz
+        out[e, 3] = R * (1.0 + 1e-6) + 1e-6
+
+
 @njit(cache=True, inline="always")
 def _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, jhint):
     """Segment, frames and weight of attack sphere ``k`` on a pair's timeline.
@@ -394,14 +429,25 @@ def _body_min_blocked(att, k, g0, g1, w, pl, es, bb, blk, thresh):
 
 @njit(cache=True, parallel=True)
 def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-                       dmin, tmin, bidx, aidx, bounds, bblocks, blk, stop):
-    """Two passes per pair: lower bounds of every attack sphere against the body's
-    bounding sphere, the most promising sphere evaluated first, then only spheres
-    whose bound can still beat (or tie) the best; inside each, only the blocks of
-    body spheres whose own bound can (``bblocks``, ``blk`` spheres each).  Exact:
-    same minimum and the same first-minimum tie rule, in (attack row, body
-    sphere) order, as the reference.  A pair stops at the first distance below
-    ``stop`` (-inf: never); ``mark_stopped`` then reports it as below."""
+                       dmin, tmin, bidx, aidx, bounds, bblocks, blk, stop, caps, ebounds):
+    """Exact minimum per pair, evaluating as little as the bounds allow.
+
+    1. a coarse lower bound of every attack sphere: its distance to the
+       bounding sphere of its segment's whole edge (``ebounds``, placed once
+       per segment; no frame lookup);
+    2. the sphere of the smallest coarse bound is evaluated first;
+    3. every other sphere whose coarse bound can still beat (or tie) the best
+       is located on its frames; if its frame bound (``bounds``) can too, it
+       is evaluated, over only the blocks of body spheres whose own bound can
+       (``bblocks``, ``blk`` spheres each).
+    Exact: the same minimum and the same first-minimum tie rule, in (attack
+    row, body sphere) order, as the reference (every sphere pair that reaches
+    the minimum is evaluated, whatever the order).  A pair stops at the first
+    distance below ``stop`` (-inf: never); ``mark_stopped`` then reports it as
+    below.  ``caps (P,)`` (inf: none): spheres and blocks whose bound exceeds
+    the pair's cap (plus 1e-6 m) are never evaluated, so the minimum is exact
+    whenever it is within that; ``mark_capped`` then reports every pair beyond
+    its cap as ``+inf``, on the float32 distances, exactly as the reference."""
     P = pa.shape[0]
     B = es.shape[1]
     for p in prange(P):
@@ -410,36 +456,56 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
         shi = s_off[p + 1]
         k0 = att_off[a]
         n = att_off[a + 1] - k0
+        cap = caps[p]
         best = np.inf
         bt = np.nan
         bb = -1
         bk = -1
         if B > 0 and n > 0:
+            # 1. coarse bounds: segments walked forward (attack times are non-decreasing)
             lbs = np.empty(n)
             kstar = k0
             j = slo
+            cx, cy, cz, cr = _edge_bound_placed(ebounds, se[j], sp[j])
             for k in range(k0, k0 + n):
-                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
-                lbs[k - k0] = _lower_bound(att, k, g0, g1, w, sp[j], bounds)
-                if lbs[k - k0] < lbs[kstar - k0]:
+                jj = j
+                if st0[jj] > att[k, 4] and jj > slo:
+                    jj = slo                  # out of order: start again (exact either way)
+                while jj + 1 < shi and st0[jj + 1] <= att[k, 4]:
+                    jj += 1
+                if jj != j:
+                    j = jj
+                    cx, cy, cz, cr = _edge_bound_placed(ebounds, se[j], sp[j])
+                lb = (math.sqrt((att[k, 0] - cx) ** 2 + (att[k, 1] - cy) ** 2
+                                + (att[k, 2] - cz) ** 2) - cr - att[k, 3])
+                lbs[k - k0] = lb
+                if lb < lbs[kstar - k0]:
                     kstar = k
-            j, g0, g1, w = _locate(att, kstar, slo, shi, st0, se, e_off, sf0, srate, slo)
-            best, bb = _body_min_blocked(att, kstar, g0, g1, w, sp[j], es, bblocks, blk, np.inf)
-            bk = kstar
-            j = slo
-            for k in range(k0, k0 + n):
-                if best < stop:
-                    break
-                if k == kstar or lbs[k - k0] > best + 1e-6:
-                    continue
-                j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
-                d, b = _body_min_blocked(att, k, g0, g1, w, sp[j], es, bblocks, blk,
-                                         best + 1e-6)
-                if b >= 0 and (d < best or (d == best and k < bk)):
-                    best = d
-                    bb = b
-                    bk = k
-            bt = np.float64(att[bk, 4])
+            # 2. the most promising sphere first
+            if lbs[kstar - k0] <= cap + 1e-6:
+                j, g0, g1, w = _locate(att, kstar, slo, shi, st0, se, e_off, sf0, srate, slo)
+                best, bb = _body_min_blocked(att, kstar, g0, g1, w, sp[j], es, bblocks, blk,
+                                             cap + 1e-6)
+                if bb >= 0:
+                    bk = kstar
+                # 3. the others that can still reach the best
+                j = slo
+                for k in range(k0, k0 + n):
+                    if best < stop:
+                        break
+                    lim = min(best, cap) + 1e-6
+                    if k == kstar or lbs[k - k0] > lim:
+                        continue
+                    j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
+                    if _lower_bound(att, k, g0, g1, w, sp[j], bounds) > lim:
+                        continue
+                    d, b = _body_min_blocked(att, k, g0, g1, w, sp[j], es, bblocks, blk, lim)
+                    if b >= 0 and (d < best or (d == best and k < bk)):
+                        best = d
+                        bb = b
+                        bk = k
+            if bk >= 0:
+                bt = np.float64(att[bk, 4])
         if best < stop:                  # stopped (or exact) below stop: reported as such
             best = -np.inf
             bt = np.nan
@@ -449,6 +515,15 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
         tmin[p] = bt
         bidx[p] = bb
         aidx[p] = bk
+
+
+@njit(cache=True, inline="always")
+def _edge_bound_placed(ebounds, e, pl):
+    """Edge ``e``'s bounding sphere placed by ``pl`` (edge-local → query frame)."""
+    c, s, tx, tz = np.float64(pl[0]), np.float64(pl[1]), np.float64(pl[2]), np.float64(pl[3])
+    x = ebounds[e, 0]
+    z = ebounds[e, 2]
+    return c * x + s * z + tx, ebounds[e, 1], -s * x + c * z + tz, ebounds[e, 3]
 
 
 # Serial twins of the parallel kernels (the same Python bodies; ``prange`` runs as
@@ -485,17 +560,20 @@ class NumbaBackend:
         self.block = int(block)
         self._bounds_cache = (None, None)
 
-    def _bounds(self, es):
-        """Per-frame bounding spheres of ``es`` (whole body, and blocks of
-        :data:`SPHERE_BLOCK` spheres), cached for the last array seen (the graph's)."""
+    def _bounds(self, es, e_off):
+        """Bounding spheres of ``es``: per frame (whole body, and blocks of
+        :data:`SPHERE_BLOCK` spheres) and per edge (``e_off`` CSR), cached for the
+        last arrays seen (the graph's)."""
         key, val = self._bounds_cache
-        k = (id(es), es.shape, es.ctypes.data)
+        k = (id(es), es.shape, es.ctypes.data, id(e_off), e_off.shape, e_off.ctypes.data)
         if key != k:
             whole = np.empty((es.shape[0], 4), np.float64)
             _frame_bounds(es, whole)
             blocks = np.empty((es.shape[0], max(1, -(-es.shape[1] // SPHERE_BLOCK)), 4))
             _block_bounds(es, SPHERE_BLOCK, blocks)
-            val = (whole, blocks)
+            edges = np.empty((len(e_off) - 1, 4), np.float64)
+            _edge_bounds(whole, np.asarray(e_off, np.int64), edges)
+            val = (whole, blocks, edges)
             self._bounds_cache = (k, val)
         return val
 
@@ -522,16 +600,18 @@ class NumbaBackend:
         return out
 
     def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-                          stop_below=None):
+                          stop_below=None, caps=None):
         P = len(pa)
+        caps = (np.full(P, np.inf) if caps is None
+                else np.ascontiguousarray(caps, np.float64))
         dmin = np.empty(P, np.float32)
         tmin = np.empty(P, np.float32)
         bidx = np.empty(P, np.int32)
         aidx = np.empty(P, np.int32)
         fn = _pair_min_distance_serial if P < SERIAL_BELOW else _pair_min_distance
-        bounds, blocks = self._bounds(es)
+        bounds, blocks, edges = self._bounds(es, e_off)
         with _lock:
             fn(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
                dmin, tmin, bidx, aidx, bounds, blocks, SPHERE_BLOCK,
-               -np.inf if stop_below is None else np.float64(stop_below))
-        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
+               -np.inf if stop_below is None else np.float64(stop_below), caps, edges)
+        return mark_capped(mark_stopped((dmin, tmin, bidx, aidx), stop_below), caps)

@@ -83,6 +83,26 @@ def mark_stopped(out, stop_below):
     return out
 
 
+def mark_capped(out, caps):
+    """Apply the ``caps`` rule of ``pair_min_distance`` to its four outputs, in place.
+
+    A pair whose minimum distance exceeds its cap (metres, ``caps (P,)``; ``None``
+    or ``inf``: no cap) is reported as beyond it: distance ``+inf``, time NaN,
+    indices -1.  Pairs at or below their cap are exact.  The search passes a
+    candidate's cap as the largest distance at which it could still be chosen,
+    so a back end may skip every attack sphere that cannot come that close.
+    """
+    if caps is None:
+        return out
+    dmin, tmin, bidx, aidx = out
+    far = dmin > np.asarray(caps, np.float64)
+    dmin[far] = np.inf
+    tmin[far] = np.nan
+    bidx[far] = -1
+    aidx[far] = -1
+    return out
+
+
 def _segment_of(t, t0s):
     """Index of the last segment starting at or before ``t`` (0 if ``t`` precedes all)."""
     j = int(np.searchsorted(t0s, t, side="right")) - 1
@@ -128,11 +148,12 @@ class NumpyBackend:
     # ------------------------------------------------------------------ pair_min_distance
     def pair_min_distance(self, att_spheres, att_offsets, edge_spheres, edge_frame_offsets,
                           seg_offsets, seg_edge, seg_t0, seg_f0, seg_rate, seg_placement,
-                          pair_attack, stop_below=None):
+                          pair_attack, stop_below=None, caps=None):
         """Minimum signed sphere distance per pair along its time-warped path (float64 math).
 
         Ties keep the first minimum in (attack sphere, body sphere) order.
-        ``stop_below``: see :func:`mark_stopped` (the exact minimum, then the rule).
+        ``stop_below``: see :func:`mark_stopped`; ``caps``: see :func:`mark_capped`
+        (the exact minimum, then the rules).
         """
         P = len(pair_attack)
         B = edge_spheres.shape[1]
@@ -168,5 +189,5 @@ class NumpyBackend:
                 b = int(np.argmin(dist))  # first minimum
                 if dist[b] < dmin[p]:
                     dmin[p], tmin[p], bidx[p], aidx[p] = dist[b], t, b, k
-        return mark_stopped((dmin.astype(np.float32), tmin.astype(np.float32), bidx, aidx),
-                            stop_below)
+        return mark_capped(mark_stopped((dmin.astype(np.float32), tmin.astype(np.float32),
+                                         bidx, aidx), stop_below), caps)

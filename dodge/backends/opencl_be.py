@@ -43,7 +43,7 @@ import numpy as np
 
 from ..engine.masks import MaskTables
 from . import _opencl_runtime as R
-from .numpy_ref import mark_stopped
+from .numpy_ref import mark_capped, mark_stopped
 
 __all__ = ["GEOM_DTYPE", "PROGRAMS", "OpenCLBackend", "OpenCLTuning"]
 
@@ -283,7 +283,9 @@ class OpenCLBackend:
         return k(es), k(fb, always=True), k(bb, always=True), bb.shape[1], hit
 
     def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-                          stop_below=None):
+                          stop_below=None, caps=None):
+        """``caps``: the rule of :func:`~dodge.backends.numpy_ref.mark_capped`, applied to
+        the exact distances (the kernel does not skip by them yet)."""
         P = len(pa)
         dmin = np.full(P, np.inf, np.float32)
         tmin = np.full(P, np.nan, np.float32)
@@ -291,7 +293,7 @@ class OpenCLBackend:
         aidx = np.full(P, -1, np.int32)
         B = es.shape[1]
         if P == 0 or len(att) == 0 or B == 0:
-            return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
+            return mark_capped(mark_stopped((dmin, tmin, bidx, aidx), stop_below), caps)
         d = self.rt.to_device
         d_es, d_fb, d_bb, nblk, _keep = self._body_buffers(es)
         outs = [(h, self.rt.out_buffer(h)) for h in (dmin, tmin, bidx, aidx)]
@@ -303,4 +305,4 @@ class OpenCLBackend:
         self._run(self._kernel("distance.cl", "pair_min_distance"), P, args, outs)
         # the kernel stops a pair at its first distance below stop_below (exact otherwise);
         # the rule then reports every pair below it as such
-        return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
+        return mark_capped(mark_stopped((dmin, tmin, bidx, aidx), stop_below), caps)

@@ -269,27 +269,41 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     out.reason[rows[had]] = ALL_PRUNED
     if not alive.any():
         return
-    # stage 5: minimum distances of the survivors, one launch
+    # stage 5: minimum distances of the survivors
     ii = np.nonzero(alive)[0]
-    if ii.size == n:                          # every candidate: the timelines as they are
-        sub_off = np.asarray(seg_off, np.int32)
-        sel = slice(None)
+    seg_off = np.asarray(seg_off, np.int32)
+
+    def distances(idx, caps=None, stop=cfg.clearance):
+        """pair_min_distance of candidates ``idx`` (one launch); a hit candidate needs
+        no exact distance (``stop``), nor one beyond its ``caps``."""
+        if idx.size == n:                     # every candidate: the timelines as they are
+            sub_off, sel = seg_off, slice(None)
+        else:
+            lens = seg_off[idx + 1] - seg_off[idx]
+            sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+            sel = np.repeat(seg_off[idx] - sub_off[:-1], lens) + np.arange(sub_off[-1])
+        d, t, _, _ = engine.backend.impl.pair_min_distance(
+            att32, att_off, engine._spheres, engine._frame_off, sub_off,
+            np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),
+            seg_f0[sel].astype(np.float32), seg_rate[sel].astype(np.float32),
+            np.ascontiguousarray(seg_place[sel], np.float32), qidx[idx].astype(np.int32),
+            stop_below=stop, caps=caps)
+        return d.astype(np.float64), t
+
+    bound = cfg.bound and cfg.wd > 0
+    if bound:
+        # safety of every survivor: only attack spheres that can come within the clearance
+        md, tmin = distances(ii, np.full(ii.size, cfg.clearance))
     else:
-        lens = seg_off[ii + 1] - seg_off[ii]
-        sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
-        sel = np.repeat(seg_off[ii] - sub_off[:-1], lens) + np.arange(sub_off[-1])
-    md, tmin, _, _ = engine.backend.impl.pair_min_distance(
-        att32, att_off, engine._spheres, engine._frame_off, sub_off,
-        np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),
-        seg_f0[sel].astype(np.float32), seg_rate[sel].astype(np.float32),
-        np.ascontiguousarray(seg_place[sel], np.float32), qidx[ii].astype(np.int32),
-        stop_below=cfg.clearance)             # a hit candidate needs no exact distance
-    md = md.astype(np.float64)
+        md, tmin = distances(ii)
     safe = md >= cfg.clearance
     if not do_prune:
         sd = ii[safe & is_dodge[ii]]
         if sd.size:
             overlap(sd)
+    if bound and safe.any():
+        _bound_distances(cfg, md, tmin, safe, Va[ii], (1.0 - p[ii]) ** 2, qidx[ii],
+                         lambda j, caps: distances(ii[j], caps))
     Vt = (1.0 - p[ii]) ** 2
     V = cfg.wa * Va[ii] + cfg.wd * md + cfg.wt * Vt
     qi = qidx[ii]
@@ -336,6 +350,40 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
             rec.update(entry_seg=int(entry_seg[k]), entry_t=float(entry_tau[k]),
                        blend_s=float(engine.blend_s))
         out.seg["chosen"][int(row)] = rec
+
+
+def _bound_distances(cfg, md, tmin, safe, Va, Vt, qi, dist) -> None:
+    """Branch and bound of the exact distances of safe candidates, in place.
+
+    ``md``/``tmin`` come from the safety test (exact up to the clearance,
+    ``+inf`` beyond it).  The lower bound of a safe candidate's V is ``wa·Va +
+    wt·Vt + wd·d0`` with ``d0`` its distance if known, else the clearance.  Per
+    query the candidate of the smallest bound gets its exact distance (one
+    launch for all queries); that gives the query's V to beat, ``V*``.  Every
+    other safe candidate whose bound does not exceed ``V*`` is evaluated up to
+    the distance at which it would tie ``V*`` (its cap, with a margin for
+    rounding; one launch); beyond it, it cannot be chosen and keeps ``+inf``.
+    So the choice (the smallest V, ties: the first) and the chosen distance
+    are those of exact distances for every candidate.  ``dist(j, caps)`` gives
+    ``(md, tmin)`` of candidates ``j`` (indices into these arrays).
+    """
+    known = np.isfinite(md)                   # hits (-inf) and exact ones up to the clearance
+    lb = cfg.wa * Va + cfg.wt * Vt + cfg.wd * np.where(known, md, cfg.clearance)
+    cand = np.nonzero(safe)[0]
+    order = cand[np.lexsort((cand, lb[cand], qi[cand]))]
+    first = np.ones(order.size, bool)
+    first[1:] = qi[order][1:] != qi[order][:-1]
+    lead = order[first]
+    todo = lead[~known[lead]]
+    if todo.size:
+        md[todo], tmin[todo] = dist(todo, None)
+    vstar = np.full(int(qi.max()) + 1, np.inf)
+    vstar[qi[lead]] = cfg.wa * Va[lead] + cfg.wd * md[lead] + cfg.wt * Vt[lead]
+    rest = order[~first]
+    rest = rest[~known[rest] & (lb[rest] <= vstar[qi[rest]])]
+    if rest.size:
+        caps = (vstar[qi[rest]] - cfg.wa * Va[rest] - cfg.wt * Vt[rest]) / cfg.wd
+        md[rest], tmin[rest] = dist(rest, caps * (1.0 + 1e-9) + 1e-9)
 
 
 _ROW_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",

@@ -53,6 +53,13 @@ class SearchConfig:
         exact distance decides either way; pruning only saves time).
     graph_fallback : bool: run the graph search for queries the reactive
         candidates leave without a safe path.
+    bound : bool: exact distances only where they can decide the choice
+        (branch and bound: every candidate is tested for safety against the
+        clearance; then, per query, the safe candidate with the best lower
+        bound of V gets its exact distance and the others only up to the
+        distance at which they could still beat it).  The same choice,
+        distances and counts as ``False`` (every safe candidate exact), which
+        is kept as the reference and for benchmarks.
     """
 
     horizon: float = 2.0
@@ -76,6 +83,7 @@ class SearchConfig:
     align_shifts: tuple = (0.0, -0.05, -0.1, -0.15, 0.05, 0.1)
     prune_entries: bool = False
     graph_fallback: bool = False
+    bound: bool = True
 
     def __post_init__(self):
         if self.align not in ALIGN_MODES:

@@ -106,7 +106,7 @@ class Engine:
             fo=np.ascontiguousarray(a["frame_offsets"], np.int64),
             edge_end=self._edge_end, edge_next=np.ascontiguousarray(a["edge_next"], np.int64),
             runup_flags=a["runup_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
-            entry_k=a["entry_k"], entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
+            entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
             entry_dodge_edge=a["entry_dodge_edge"].astype(np.int64),
             runup_off=a["runup_offsets"].astype(np.int64),
             runup_edge=a["runup_edge"].astype(np.int64),
@@ -116,6 +116,11 @@ class Engine:
             chain_off=a["runup_chain_offsets"].astype(np.int64),
             chain_edge=a["runup_chain_edge"].astype(np.int64),
             dodge_t=self._dodge_t)
+        # the valid entries of every frame, CSR in dodge order (entry_k is mostly -1)
+        ek = np.asarray(a["entry_k"])
+        fr, dd = np.nonzero(ek >= 0)
+        self._rx.update(ek_off=np.searchsorted(fr, np.arange(ek.shape[0] + 1)).astype(np.int64),
+                        ek_d=dd.astype(np.int64), ek_k=ek[fr, dd].astype(np.int64))
 
     def warm_up(self) -> None:
         """Compile / build every kernel once (numba JIT, OpenCL programs) outside timings."""

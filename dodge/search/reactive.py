@@ -70,7 +70,8 @@ def _apply(p, x, z):
 
 @nb.njit(cache=True, nogil=True)
 def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
-                       fo, edge_end, edge_next, runup_flags, frame_root, entry_k, entry_place,
+                       fo, edge_end, edge_next, runup_flags, frame_root, ek_off, ek_d, ek_k,
+                       entry_place,
                        entry_dodge_edge, runup_off, runup_edge, runup_frame, runup_k, runup_place,
                        chain_off, chain_edge, dodge_t, fps, horizon, p_min, p_max, tol,
                        align_end, per_dodge, blend_s, reach, clearance, y_top, shifts):
@@ -105,6 +106,20 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
     cpl = np.empty((cap, 4))           # placement of that edge in the node frame
     csh = np.empty(cap, np.int64)      # alignment shift index
     NSH = shifts.shape[0]
+    # per_dodge == 1: per (dodge, shift) group only the running best is kept (the first
+    # of the smallest sort key, as the stable sort below would keep), no materialising
+    G = D * NSH
+    fast = per_dodge == 1
+    gkey = np.full(G, np.inf)
+    ggen = np.full(G, -1, np.int64)
+    gr = np.empty(G, np.int64)
+    gp = np.empty(G)
+    gtau = np.empty(G)
+    gg = np.empty(G, np.int64)
+    ge = np.empty(G, np.int64)
+    gci = np.empty(G, np.int64)
+    gpl = np.empty((G, 4))
+    touched = np.empty(G, np.int64)
     n = 0
     for i in range(nq):
         # plain continuation candidate
@@ -127,6 +142,8 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
         base_t = (f - q_f0[i]) / fps      # time of frame f
         n_cont = 0
         target = q_target[i]
+        nt = 0
+        gen = 0
         while True:
             nf = fo[e + 1] - fo[e]
             if f >= nf:
@@ -143,10 +160,9 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
             if tau > target + 1e-9 or tau > horizon:
                 break
             g = fo[e] + f
-            for d in range(D):
-                kk = entry_k[g, d]
-                if kk < 0:
-                    continue
+            for u in range(ek_off[g], ek_off[g + 1]):
+                d = ek_d[u]
+                kk = ek_k[u]
                 r = runup_off[d] + kk
                 de = entry_dodge_edge[d]
                 s_loc = math.floor(dodge_t[de, 0] * fps + 0.5)
@@ -169,6 +185,19 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                             continue
                         if pk < 1.0 and not (fl & SLOWDOWN_OK):
                             continue
+                    if fast:
+                        grp = d * NSH + si
+                        key = grp * 10.0 + abs(math.log(pk))
+                        if ggen[grp] < 0:
+                            touched[nt] = grp
+                            nt += 1
+                        if key < gkey[grp]:
+                            gkey[grp] = key; ggen[grp] = gen; gr[grp] = r; gp[grp] = pk
+                            gtau[grp] = tau; gg[grp] = g; ge[grp] = e; gci[grp] = n_cont
+                            gpl[grp, 0] = pl[0]; gpl[grp, 1] = pl[1]; gpl[grp, 2] = pl[2]
+                            gpl[grp, 3] = pl[3]
+                        gen += 1
+                        continue
                     if n + 1 > cap:
                         cap *= 2
                         cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
@@ -181,8 +210,35 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
                     n += 1
             f += 1
             base_t += 1.0 / fps
+        if fast and nt > 0:
+            # the groups' best candidates, in the order they were generated
+            gens = np.empty(nt, np.int64)
+            for u in range(nt):
+                gens[u] = ggen[touched[u]]
+            order = np.argsort(gens)
+            if n + nt > cap:
+                while n + nt > cap:
+                    cap *= 2
+                cq = _grow(cq, cap); cd = _grow(cd, cap); cr = _grow(cr, cap)
+                cp = _grow(cp, cap); ctau = _grow(ctau, cap); cg = _grow(cg, cap)
+                cce = _grow(cce, cap); cci = _grow(cci, cap); cpl = _grow2(cpl, cap)
+                csh = _grow(csh, cap)
+            for u in range(nt):
+                grp = touched[order[u]]
+                cq[n] = i; cd[n] = grp // NSH; csh[n] = grp % NSH; cr[n] = gr[grp]
+                cp[n] = gp[grp]; ctau[n] = gtau[grp]; cg[n] = gg[grp]; cce[n] = ge[grp]
+                cci[n] = gci[grp]
+                for mm in range(4):
+                    cpl[n, mm] = gpl[grp, mm]
+                n += 1
+            for u in range(nt):
+                grp = touched[u]
+                gkey[grp] = np.inf
+                ggen[grp] = -1
         # keep the per_dodge candidates nearest p = 1 for each (dodge, shift)
         m = n - first_dodge
+        if fast:
+            m = 0
         if per_dodge > 0 and m > 0:
             key = np.empty(m)
             for k in range(first_dodge, n):

@@ -42,7 +42,8 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
         return enumerate_reactive(
             q_edge[lo:hi], q_f0[lo:hi], q_place[lo:hi], q_target[lo:hi], att[a0:a1],
             att_off[lo:hi + 1] - a0, rx["fo"], rx["edge_end"], rx["edge_next"],
-            rx["runup_flags"], rx["frame_root"], rx["entry_k"], rx["entry_place"],
+            rx["runup_flags"], rx["frame_root"], rx["ek_off"], rx["ek_d"], rx["ek_k"],
+            rx["entry_place"],
             rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
             rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
             engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps,
