@@ -530,8 +530,9 @@ def _edge_bound_placed(ebounds, e, pl):
 # ``range``).  Small launches (a single game-loop query) go here: starting the
 # thread pool costs more than the work, and on a loaded machine far more.
 def _serial(f):
-    """The serial twin of a parallel kernel (plain Python under NUMBA_DISABLE_JIT=1)."""
-    return njit(cache=True)(getattr(f, "py_func", f))
+    """The serial twin of a parallel kernel (plain Python under NUMBA_DISABLE_JIT=1); it
+    releases the GIL, so threads of :func:`serial_here` run it side by side."""
+    return njit(cache=True, nogil=True)(getattr(f, "py_func", f))
 
 
 _pair_overlap_serial = _serial(_pair_overlap)
@@ -540,6 +541,38 @@ _rasterise_serial = _serial(_rasterise)
 
 #: launches with fewer pairs (sets) than this run serially
 SERIAL_BELOW = 64
+
+_here = threading.local()
+
+
+class serial_here:
+    """Context manager: numba launches of this thread use the serial twins (no lock, no
+    thread pool), for callers that run their own threads, one per core
+    (:meth:`dodge.search.engine.Engine.dodge_batch` on large batches)."""
+
+    def __enter__(self):
+        self._old = getattr(_here, "serial", False)
+        _here.serial = True
+        return self
+
+    def __exit__(self, *exc):
+        _here.serial = self._old
+        return False
+
+
+def in_serial_thread() -> bool:
+    """Whether this thread is inside :class:`serial_here`."""
+    return getattr(_here, "serial", False)
+
+
+def _launch(fn_par, fn_ser, n, *args):
+    """Run the parallel kernel (under the process-wide lock: numba's thread pool is not
+    re-entrant) or, for small launches and in :class:`serial_here` threads, its twin."""
+    if n < SERIAL_BELOW or getattr(_here, "serial", False):
+        fn_ser(*args)
+    else:
+        with _lock:
+            fn_par(*args)
 #: body spheres per bounding block in pair_min_distance (consecutive spheres lie on one limb)
 SPHERE_BLOCK = 6
 
@@ -583,20 +616,16 @@ class NumbaBackend:
 
     def rasterise(self, spheres, set_offsets, placements, tab: MaskTables) -> np.ndarray:
         out = np.zeros((len(placements), tab.n_slabs, tab.words), dtype=np.uint32)
-        fn = _rasterise_serial if len(placements) < SERIAL_BELOW else _rasterise
-        with _lock:
-            fn(spheres, set_offsets, placements, tab.xc, tab.zc, tab.yb,
-                       tab.inv_pixel, tab.offset, tab.res, out)
+        _launch(_rasterise, _rasterise_serial, len(placements), spheres, set_offsets,
+                placements, tab.xc, tab.zc, tab.yb, tab.inv_pixel, tab.offset, tab.res, out)
         return out
 
     def pair_overlap(self, att, att_off, body, avoid, pa, pm, pp, pw, tab: MaskTables) -> dict:
         P = len(pa)
         out = {k: np.zeros((P, tab.n_slabs), dtype=np.int32) for k in ("body", "avoid", "attack")}
-        fn = _pair_overlap_serial if P < SERIAL_BELOW else _pair_overlap
-        with _lock:
-            fn(att, att_off, body, avoid, pa, pm, pp, pw, tab.xc, tab.zc, tab.yb,
-                          tab.inv_pixel, tab.offset, tab.res, out["body"], out["avoid"],
-                          out["attack"], self.block)
+        _launch(_pair_overlap, _pair_overlap_serial, P, att, att_off, body, avoid, pa, pm, pp,
+                pw, tab.xc, tab.zc, tab.yb, tab.inv_pixel, tab.offset, tab.res, out["body"],
+                out["avoid"], out["attack"], self.block)
         return out
 
     def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
@@ -608,10 +637,9 @@ class NumbaBackend:
         tmin = np.empty(P, np.float32)
         bidx = np.empty(P, np.int32)
         aidx = np.empty(P, np.int32)
-        fn = _pair_min_distance_serial if P < SERIAL_BELOW else _pair_min_distance
         bounds, blocks, edges = self._bounds(es, e_off)
-        with _lock:
-            fn(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
-               dmin, tmin, bidx, aidx, bounds, blocks, SPHERE_BLOCK,
-               -np.inf if stop_below is None else np.float64(stop_below), caps, edges)
+        _launch(_pair_min_distance, _pair_min_distance_serial, P, att, att_off, es, e_off,
+                s_off, se, st0, sf0, srate, sp, pa, dmin, tmin, bidx, aidx, bounds, blocks,
+                SPHERE_BLOCK, -np.inf if stop_below is None else np.float64(stop_below), caps,
+                edges)
         return mark_capped(mark_stopped((dmin, tmin, bidx, aidx), stop_below), caps)

@@ -272,7 +272,10 @@ class Engine:
         if blk < 1:
             raise ValueError(f"dodge_batch: block must be >= 1, got {block}")
         _add_ms(ms, "prepare", t)
-        if n <= blk:
+        nthr = self._batch_threads(n)
+        if nthr > 1:
+            out = self._threaded(states, atts, exhaustive, ms, min(blk, -(-n // nthr)), nthr)
+        elif n <= blk:
             out = self._dodge_block(states, atts, exhaustive, ms, 0)
         else:
             from ..distributed import merge
@@ -280,6 +283,42 @@ class Engine:
                          for a in range(0, n, blk)])
         out.fps = self.fps                   # so that out[i] can tell the scaled edges
         return out
+
+    #: batches of at least this many queries run their blocks in parallel threads (numba
+    #: back end, one thread per numba thread, each with serial kernels); results do not
+    #: depend on it
+    thread_min = 256
+
+    def _batch_threads(self, n: int) -> int:
+        """How many threads :meth:`dodge_batch` uses for ``n`` queries (1: this one)."""
+        if n < self.thread_min or self.backend.name != "numba":
+            return 1
+        from ..backends.numba_be import in_serial_thread
+        if in_serial_thread():
+            return 1
+        import numba
+        return max(1, min(int(numba.get_num_threads()), -(-n // (self.thread_min // 2))))
+
+    def _threaded(self, states, atts, exhaustive, ms, size, nthr) -> BatchResult:
+        """Blocks of ``size`` queries in ``nthr`` threads (numba without the GIL, serial
+        kernels in each), merged in query order: the same result as one thread."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        from ..backends.numba_be import serial_here
+        from ..distributed import merge
+
+        def run(a):
+            sub = {}
+            with serial_here():
+                r = self._dodge_block(states[a:a + size], atts[a:a + size], exhaustive, sub, a)
+            return r, sub
+
+        with ThreadPoolExecutor(nthr) as ex:
+            parts = list(ex.map(run, range(0, len(states), size)))
+        for _, sub in parts:
+            for k, v in sub.items():
+                ms[k] = ms.get(k, 0.0) + v
+        return merge([r for r, _ in parts])
 
     def _dodge_block(self, states, atts, exhaustive, ms, first) -> BatchResult:
         """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages).

@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba as nb
 import numpy as np
 
+from ..backends.numba_be import in_serial_thread
 from .batch import NO_PATH, NO_TIMING, BatchResult, evaluate_timelines, merge_rows
 from .reactive import enumerate_reactive
 
@@ -50,7 +51,7 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
             cfg.align == "arrival", per, engine.blend_s, engine._reach, cfg.clearance,
             engine._top, sh)
 
-    if nq >= PARALLEL_MIN and nb.get_num_threads() > 1:
+    if nq >= PARALLEL_MIN and nb.get_num_threads() > 1 and not in_serial_thread():
         # the enumeration is serial numba without the GIL: two halves in two threads,
         # concatenated in query order (the same arrays as one call)
         mid = nq // 2
