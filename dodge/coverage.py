@@ -79,7 +79,7 @@ def standing_distance(engine, states, attacks, block: int = 4096) -> np.ndarray:
     out = np.empty(len(states))
     for a in range(0, len(states), block):
         qs = prepare_batch(engine, states[a:a + block], atts[a:a + block])
-        out[a:a + len(qs)] = [q["d_now"] for q in qs]
+        out[a:a + len(qs)] = qs.d_now
     return out
 
 

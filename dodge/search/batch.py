@@ -156,13 +156,10 @@ class BatchResult:
 
 
 def query_arrays(qs, qidx):
-    """Per-path copies of the per-query anchors (lead, edge, frame, placement, target)."""
-    lead = np.array([q["lead"] for q in qs])[qidx]
-    edge = np.array([q["edge"] for q in qs], np.int32)[qidx]
-    f0 = np.array([q["f0"] for q in qs])[qidx]
-    place = np.array([q["cur_place"] for q in qs]).reshape(-1, 4)[qidx]
-    target = np.array([q["t_align"] for q in qs])[qidx]
-    return lead, edge, f0, place, target
+    """Per-path copies of the per-query anchors (lead, edge, frame, placement, target)
+    of :class:`~dodge.search.prepare.Queries` ``qs``."""
+    return (qs.lead[qidx], qs.edge[qidx].astype(np.int32), qs.f0[qidx], qs.cur_place[qidx],
+            qs.t_align[qidx])
 
 
 def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, out: BatchResult,
@@ -177,8 +174,8 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     a = engine.graph.arrays
     nq = len(qs)
     out.candidates[rows] = np.bincount(qidx, minlength=nq)
-    out.t_align[rows] = [q["t_align"] for q in qs]
-    out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
+    out.t_align[rows] = qs.t_align
+    out.w_node[rows] = qs.w_node
     out.reason[rows] = NO_PATH
     if table.n_paths == 0:
         return
@@ -236,9 +233,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     n = len(p)
     is_dodge = dodge_edge >= 0
     # the attacks of the queries, CSR, in each query's node frame
-    atts = [np.asarray(q["att"], np.float32) for q in qs]
-    att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int32)
-    att32 = np.ascontiguousarray(np.concatenate(atts), np.float32)
+    att_off = qs.att_off.astype(np.int32)
+    att32 = np.ascontiguousarray(qs.att, np.float32)
     # stage 4: pruning of dodge paths, one launch (without pruning, the same counts give Va
     # afterwards, for the safe dodge candidates only: the others are never chosen)
     do_prune = (not exhaustive) if prune is None else prune

@@ -26,7 +26,7 @@ from .config import SearchConfig
 from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed,
                    grid_path_table)
 from .paths import PathTable, enumerate_paths
-from .prepare import prepare_batch
+from .prepare import Queries, as_queries, prepare_batch
 from .batch import SOURCES, BatchResult, evaluate_batch, finish, merge_rows
 from .reactive_eval import evaluate_reactive, search_reactive
 from .glance import batch_row
@@ -153,7 +153,8 @@ class Engine:
         if self._has_grid:
             grid_candidates_batch(a, [q["node"]], [q["att"]], self.config.grid)
         if self.config.entries:
-            evaluate_reactive(self, [q], False, BatchResult.empty(1), np.arange(1))
+            evaluate_reactive(self, Queries.from_row(q), False, BatchResult.empty(1),
+                              np.arange(1))
 
     def __repr__(self) -> str:
         cfg = self.config
@@ -204,7 +205,7 @@ class Engine:
 
     def candidates(self, q, exhaustive=False):
         """``(PathTable, source)`` for a prepared query (:meth:`_candidates_batch` of one)."""
-        table, _, src = self._candidates_batch([q], exhaustive)
+        table, _, src = self._candidates_batch(as_queries(q), exhaustive)
         return table, SOURCES[int(src[0])]
 
     def enumerate(self, q) -> PathTable:
@@ -350,7 +351,7 @@ class Engine:
         _add_ms(ms, "reactive", t)
         todo = np.arange(n) if exhaustive else np.nonzero(~out.found)[0]
         if todo.size and cfg.graph_fallback:
-            sub = self._graph_block([qs[i] for i in todo], exhaustive, ms)
+            sub = self._graph_block(qs.take(todo), exhaustive, ms)
             merge_rows(out, todo, sub)
         return finish(out)
 
@@ -376,7 +377,7 @@ class Engine:
                 qidx2 = np.repeat(np.arange(redo.size), [t_.n_paths for t_ in tabs])
                 for f in ("after_timing", "after_pruning", "evaluated", "safe"):
                     getattr(out, f)[redo] = 0
-                evaluate_batch(self, [qs[i] for i in redo], PathTable.concat(tabs), qidx2,
+                evaluate_batch(self, qs.take(redo), PathTable.concat(tabs), qidx2,
                                False, out, redo)
                 out.source[redo] = 1
         _add_ms(ms, "evaluation", t)
@@ -397,20 +398,19 @@ class Engine:
         if not exhaustive and cfg.use_grid and self._has_grid and n:
             if cfg.grid_timing:
                 a = self.graph.arrays
-                edge = np.fromiter((q["edge"] for q in qs), np.int64, n)
-                lead = np.fromiter((q["lead"] for q in qs), np.float64, n)
+                edge, lead = qs.edge, qs.lead
                 fl0 = a["edge_flags"][edge]
                 col = 1 if cfg.align == "arrival" else 0
                 ids, counts, _ = grid_candidates_timed(
-                    a, [q["node"] for q in qs], [q["att"] for q in qs], cfg.grid, self._gpaths,
+                    a, list(qs.node), qs.att_list(), cfg.grid, self._gpaths,
                     lead, np.where(fl0 & SPEEDUP_OK, lead, 0.0),
                     np.where(fl0 & SLOWDOWN_OK, lead, 0.0),
-                    np.fromiter((q["t_align"] for q in qs), np.float64, n),
+                    qs.t_align,
                     self._dodge_t[:, col], cfg.p_min, cfg.p_max, 0.5 / self.fps,
                     cfg.grid_cells)
             else:
-                ids, counts = grid_candidates_batch(self.graph.arrays, [q["node"] for q in qs],
-                                                    [q["att"] for q in qs], cfg.grid)
+                ids, counts = grid_candidates_batch(self.graph.arrays, list(qs.node),
+                                                    qs.att_list(), cfg.grid)
             if ids.size:
                 tables.append(self._gpaths.take(ids))
                 owners.append(np.repeat(np.arange(n), counts))
@@ -435,7 +435,8 @@ class Engine:
     def evaluate(self, q, table: PathTable, exhaustive=False) -> DodgeResult:
         """Stages 3–5 for one prepared query and a candidate table."""
         out = BatchResult.empty(1)
-        evaluate_batch(self, [q], table, np.zeros(table.n_paths, np.int64), exhaustive, out,
+        evaluate_batch(self, as_queries(q), table, np.zeros(table.n_paths, np.int64),
+                       exhaustive, out,
                        np.arange(1))
         return self.result(finish(out), 0)
 

@@ -10,6 +10,7 @@ over the batch; the closest approach is one numba pass over all spheres.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
@@ -85,8 +86,97 @@ def _closest(att, att_off, body):
     return kbest, dbest
 
 
-def prepare_batch(engine, states, atts) -> list:
-    """Prepared queries (dicts) for ``states`` and validated ``(K, 5)`` attack arrays.
+@dataclass(frozen=True)
+class Queries:
+    """Prepared queries of a batch, struct of arrays (stage 1's output, every later
+    stage's input).  ``n`` queries; attacks CSR.
+
+    Attributes
+    ----------
+    att : (NA, 5) float64 -- attack spheres ``x, y, z, r`` (metres) in the frame of
+        each query's next node, ``t`` (seconds, query time)
+    att_off : (n+1,) int64 -- CSR: query ``i`` owns ``att[att_off[i]:att_off[i+1]]``
+    lead : (n,) float64 s -- time left on the current edge
+    node : (n,) int64 -- the next node
+    edge : (n,) int64 -- the current edge
+    f0 : (n,) float64 frames -- the current frame on it (fractional)
+    cur_place : (n, 4) float64 -- the current edge's frame in the node frame (cos, sin,
+        tx, tz)
+    t_align : (n,) float64 s -- the attack's alignment moment
+    w_node : (n, 3) float64 -- the node frame in the world (x, z, yaw)
+    d_now : (n,) float64 m -- the attack's closest distance to the body as it stands
+    """
+
+    att: np.ndarray
+    att_off: np.ndarray
+    lead: np.ndarray
+    node: np.ndarray
+    edge: np.ndarray
+    f0: np.ndarray
+    cur_place: np.ndarray
+    t_align: np.ndarray
+    w_node: np.ndarray
+    d_now: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "Queries":
+        z = np.zeros(0)
+        zi = np.zeros(0, np.int64)
+        return cls(np.zeros((0, 5)), np.zeros(1, np.int64), z, zi, zi, z, np.zeros((0, 4)), z,
+                   np.zeros((0, 3)), z)
+
+    @classmethod
+    def from_row(cls, q: dict) -> "Queries":
+        """A batch of one from a row dict (:meth:`__getitem__`, ``Engine.prepare``)."""
+        att = np.asarray(q["att"], np.float64).reshape(-1, 5)
+        return cls(att, np.array([0, len(att)], np.int64), np.array([q["lead"]], np.float64),
+                   np.array([q["node"]], np.int64), np.array([q["edge"]], np.int64),
+                   np.array([q["f0"]], np.float64),
+                   np.asarray(q["cur_place"], np.float64).reshape(1, 4),
+                   np.array([q["t_align"]], np.float64),
+                   np.asarray(q["w_node"], np.float64).reshape(1, 3),
+                   np.array([q.get("d_now", np.nan)], np.float64))
+
+    def __len__(self) -> int:
+        return len(self.lead)
+
+    def att_of(self, i: int) -> np.ndarray:
+        """Query ``i``'s attack spheres ``(K, 5)`` (a view)."""
+        return self.att[self.att_off[i]:self.att_off[i + 1]]
+
+    def att_list(self) -> list:
+        """Every query's attack spheres, as views (for the per-query grid lookups)."""
+        o = self.att_off
+        return [self.att[o[i]:o[i + 1]] for i in range(len(self))]
+
+    def __getitem__(self, i: int) -> dict:
+        """Query ``i`` as a dict (the single-query API: ``Engine.prepare``, ``enumerate``)."""
+        i = int(i)
+        return dict(att=self.att_of(i), lead=float(self.lead[i]), node=int(self.node[i]),
+                    edge=int(self.edge[i]), f0=float(self.f0[i]), cur_place=self.cur_place[i],
+                    t_align=float(self.t_align[i]), w_node=self.w_node[i],
+                    d_now=float(self.d_now[i]))
+
+    def take(self, idx) -> "Queries":
+        """The queries ``idx`` (in that order) as a new batch."""
+        idx = np.asarray(idx, np.int64)
+        o = self.att_off
+        lens = o[idx + 1] - o[idx]
+        off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+        sel = np.repeat(o[idx] - off[:-1], lens) + np.arange(off[-1])
+        return Queries(self.att[sel], off, self.lead[idx], self.node[idx], self.edge[idx],
+                       self.f0[idx], self.cur_place[idx], self.t_align[idx], self.w_node[idx],
+                       self.d_now[idx])
+
+
+def as_queries(q) -> Queries:
+    """``q`` as :class:`Queries`: itself, or a batch of one from a row dict."""
+    return q if isinstance(q, Queries) else Queries.from_row(q)
+
+
+def prepare_batch(engine, states, atts) -> "Queries":
+    """Prepared queries (:class:`Queries`) for ``states`` and validated ``(K, 5)`` attack
+    arrays.
 
     Raises ``ValueError`` naming the query index for a state that does not fit
     the graph or an attack that starts beyond the horizon.
@@ -96,7 +186,7 @@ def prepare_batch(engine, states, atts) -> list:
     cfg = engine.config
     n = len(states)
     if n == 0:
-        return []
+        return Queries.empty()
     edge = np.fromiter((s.edge for s in states), np.int64, n)
     tim = np.fromiter((s.time for s in states), np.float64, n)
     tr = np.array([s.transform for s in states], np.float64).reshape(n, 3)
@@ -144,7 +234,6 @@ def prepare_batch(engine, states, atts) -> list:
     t_align = att[kbest, 4] if cfg.align == "arrival" else first
     node = a["edge_dst"][edge]
     f0 = tim * engine.fps
-    return [dict(att=att[att_off[i]:att_off[i + 1]], lead=float(lead[i]), node=int(node[i]),
-                 edge=int(edge[i]), f0=float(f0[i]), cur_place=cur_place[i],
-                 t_align=float(t_align[i]), w_node=w_node[i], d_now=float(dnow[i]))
-            for i in range(n)]
+    return Queries(att=att, att_off=att_off.astype(np.int64), lead=lead, node=node.astype(np.int64),
+                   edge=edge, f0=f0, cur_place=cur_place, t_align=np.asarray(t_align, np.float64),
+                   w_node=w_node, d_now=np.asarray(dnow, np.float64))

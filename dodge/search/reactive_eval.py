@@ -28,13 +28,10 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
     if nq == 0:
         return
     rx = engine._rx
-    q_edge = np.fromiter((q["edge"] for q in qs), np.int64, nq)
-    q_f0 = np.fromiter((q["f0"] for q in qs), np.float64, nq)
-    q_place = np.array([q["cur_place"] for q in qs], np.float64).reshape(nq, 4)
-    q_target = np.fromiter((q["t_align"] for q in qs), np.float64, nq)
-    atts = [q["att"] for q in qs]
-    att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int64)
-    att = np.ascontiguousarray(np.concatenate(atts), np.float64)
+    q_edge, q_f0, q_target = qs.edge, qs.f0, qs.t_align
+    q_place = np.ascontiguousarray(qs.cur_place, np.float64)
+    att_off = qs.att_off
+    att = np.ascontiguousarray(qs.att, np.float64)
     per = 0 if exhaustive else int(cfg.per_dodge)
     sh = np.asarray(cfg.align_shifts if shifts is None else shifts, np.float64)
 
@@ -65,7 +62,7 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
          dwin, dplace, end_t, path_off, path_edges, entry_seg) = enum(0, nq)
     out.candidates[rows] += np.bincount(cq, minlength=nq).astype(np.int32)
     out.t_align[rows] = q_target
-    out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
+    out.w_node[rows] = qs.w_node
     out.reason[rows] = NO_PATH
     keep = np.nonzero(blend_ok)[0]
     out.after_timing[rows] += np.bincount(cq[keep], minlength=nq).astype(np.int32)
@@ -110,6 +107,6 @@ def search_reactive(engine, qs, exhaustive, out: BatchResult) -> None:
     todo = np.nonzero(out.safe_dodges == 0)[0]
     if todo.size:
         sub = BatchResult.empty(todo.size)
-        evaluate_reactive(engine, [qs[i] for i in todo], False, sub, np.arange(todo.size),
+        evaluate_reactive(engine, qs.take(todo), False, sub, np.arange(todo.size),
                           shifts[1:])
         merge_rows(out, todo, sub)
