@@ -268,6 +268,11 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     # stage 5: minimum distances of the survivors
     ii = np.nonzero(alive)[0]
     seg_off = np.asarray(seg_off, np.int32)
+    # the kernels' dtypes, converted once for every launch below
+    s_edge = np.ascontiguousarray(seg_edge, np.int32)
+    s_t0, s_f0, s_rate = (np.asarray(x, np.float32) for x in (seg_t0, seg_f0, seg_rate))
+    s_place = np.ascontiguousarray(seg_place, np.float32)
+    q32 = qidx.astype(np.int32)
 
     def distances(idx, caps=None, stop=cfg.clearance):
         """pair_min_distance of candidates ``idx`` (one launch); a hit candidate needs
@@ -279,11 +284,9 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
             sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
             sel = np.repeat(seg_off[idx] - sub_off[:-1], lens) + np.arange(sub_off[-1])
         d, t, _, _ = engine.backend.impl.pair_min_distance(
-            att32, att_off, engine._spheres, engine._frame_off, sub_off,
-            np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),
-            seg_f0[sel].astype(np.float32), seg_rate[sel].astype(np.float32),
-            np.ascontiguousarray(seg_place[sel], np.float32), qidx[idx].astype(np.int32),
-            stop_below=stop, caps=caps)
+            att32, att_off, engine._spheres, engine._frame_off, sub_off, s_edge[sel],
+            s_t0[sel], s_f0[sel], s_rate[sel], s_place[sel], q32[idx], stop_below=stop,
+            caps=caps)
         return d.astype(np.float64), t
 
     bound = cfg.bound and cfg.wd > 0

@@ -120,6 +120,26 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
     gci = np.empty(G, np.int64)
     gpl = np.empty((G, 4))
     touched = np.empty(G, np.int64)
+    # per dodge: its alignment offset and the range of its run-up times, which bound the
+    # entry times tau that can give a candidate (a filter only: every test below still runs)
+    off_d = np.empty(D)
+    trmin = np.full(D, np.inf)
+    trmax = np.full(D, -np.inf)
+    for d in range(D):
+        de = entry_dodge_edge[d]
+        s_loc = math.floor(dodge_t[de, 0] * fps + 0.5)
+        off_d[d] = (dodge_t[de, 1] if align_end else dodge_t[de, 0]) - s_loc / fps
+        for r in range(runup_off[d], runup_off[d + 1]):
+            tr = runup_k[r] / fps
+            trmin[d] = min(trmin[d], tr)
+            trmax[d] = max(trmax[d], tr)
+    shmin = np.inf
+    shmax = -np.inf
+    for si in range(shifts.shape[0]):
+        shmin = min(shmin, shifts[si])
+        shmax = max(shmax, shifts[si])
+    lo_d = np.empty(D)
+    hi_d = np.empty(D)
     n = 0
     for i in range(nq):
         # plain continuation candidate
@@ -144,6 +164,9 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
         target = q_target[i]
         nt = 0
         gen = 0
+        for d in range(D):
+            lo_d[d] = target + shmin - off_d[d] - trmax[d] / p_min - tol - 1e-6
+            hi_d[d] = target + shmax - off_d[d] - trmin[d] / p_max + tol + 1e-6
         while True:
             nf = fo[e + 1] - fo[e]
             if f >= nf:
@@ -162,11 +185,11 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
             g = fo[e] + f
             for u in range(ek_off[g], ek_off[g + 1]):
                 d = ek_d[u]
+                if tau < lo_d[d] or tau > hi_d[d]:
+                    continue
                 kk = ek_k[u]
                 r = runup_off[d] + kk
-                de = entry_dodge_edge[d]
-                s_loc = math.floor(dodge_t[de, 0] * fps + 0.5)
-                off = (dodge_t[de, 1] if align_end else dodge_t[de, 0]) - s_loc / fps
+                off = off_d[d]
                 t_run = runup_k[r] / fps
                 t_nat = tau + t_run + off
                 fl = runup_flags[r]
