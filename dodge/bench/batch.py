@@ -133,11 +133,13 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, default=500, help="queries per cluster task")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--profile", action="store_true", help="stage times and cProfile of 1,000")
-    ap.add_argument("--configs", nargs="+", default=["default", "graph", "grid"],
-                    choices=["default", "graph", "grid"],
-                    help="search settings: 'default' (grid, full enumeration when all of the "
-                         "grid's candidates fail) and 'grid' (the paper's: full enumeration "
-                         "only when the grid has none)")
+    ap.add_argument("--configs", nargs="+", default=["default", "previous", "graph", "grid"],
+                    choices=["default", "previous", "graph", "grid"],
+                    help="search settings: 'default' (reactive entries), 'previous' (the "
+                         "default search without issue 13's distance bounds and threads), "
+                         "'graph' (the search through nodes: grid, full enumeration when all "
+                         "of the grid's candidates fail) and 'grid' (the paper's: full "
+                         "enumeration only when the grid has none)")
     args = ap.parse_args(argv)
 
     g, path = _graph(args)
@@ -153,7 +155,10 @@ def main(argv=None) -> int:
     from ..search.config import SearchConfig
     # default: the reactive search; graph: the search through nodes as it was the default
     # before reactive entries; grid: the paper's grid settings
-    configs = {"default": SearchConfig(), "graph": SearchConfig(entries=False),
+    # previous: the default search as it ran before issue 13's batch work (every safe
+    # candidate's exact distance, one thread of blocks with the parallel kernels)
+    configs = {"default": SearchConfig(), "previous": SearchConfig(bound=False),
+               "graph": SearchConfig(entries=False),
                "grid": SearchConfig(fallback="on_empty", entries=False)}
     print(f"\n{'settings':<8s} {'back end':<8s} {'batch size':>10s} {'queries':>8s} "
           f"{'attacks/s':>10s} {'x loop':>7s}  safe")
@@ -164,6 +169,8 @@ def main(argv=None) -> int:
         engines, loops = {}, {}
         for be in backends:
             eng = Engine(g, backend=be, config=configs[cname])
+            if cname == "previous":
+                eng.thread_min = 1 << 62
             small = args.numpy_n if be == "numpy" else args.n_small
             nloop = min(args.loop, small)
             engines[be], loops[be] = eng, _loop(eng, states, balls, nloop)
@@ -200,6 +207,10 @@ def main(argv=None) -> int:
         finally:
             if tmp:
                 os.unlink(tmp)
+    for be in backends:
+        if ("default", be) in best and ("previous", be) in best:
+            print(f"\ndefault / previous path, {be}: "
+                  f"{best['default', be] / best['previous', be]:.2f} (best batch, same run)")
     for cname in args.configs:
         if (cname, "opencl") in best and (cname, "numba") in best:
             print(f"\n{cname} settings: opencl / numba = "
@@ -207,5 +218,6 @@ def main(argv=None) -> int:
     print()
     for (cname, be), rate in best.items():
         print(f"best batch throughput, {cname} settings, {be}: {rate:,.0f} attacks/s")
-    print("(goal: 10,000 attacks/s with the grid, >= 20x the loop)")
+    print("(goal, issue 13: >= 50,000 attacks/s for batches of 10,000 with the default "
+          "settings on numba, >= 20x the loop)")
     return 0
