@@ -19,6 +19,10 @@
  *      spheres whose own interpolated bound (bb) does not exceed it; an
  *      item stops at its first distance below `stop`.
  *
+ * caps (P,): a pair's cap bounds every skip threshold too (a pair whose
+ * smallest lower bound exceeds it is done after phase 1, reported +inf); the
+ * host then reports every pair beyond its cap as +inf (mark_capped).
+ *
  * Exact: a skipped sphere or block cannot reach the minimum (its bound is
  * larger by more than SLACK, far above float32 rounding), and the tree
  * reduction keeps the smallest (distance, attack row, body index), so ties
@@ -142,6 +146,7 @@ __kernel void pair_min_distance(__global const float *att,         /* (NA, 5) x 
                                 const int nblk,
                                 const int blk,
                                 const float stop,                  /* -INFINITY: never stop */
+                                __global const float *caps,        /* (P,) m, INFINITY: none */
                                 __global float *out_d,             /* (P,) */
                                 __global float *out_t,             /* (P,) */
                                 __global int *out_b,               /* (P,) */
@@ -170,8 +175,10 @@ __kernel void pair_min_distance(__global const float *att,         /* (NA, 5) x 
     }
     reduce(red_d, red_k, red_b, lbest, lk, 0, lid, wg);
     const int kstar = red_k[0];
+    const float lb0 = red_d[0];
+    const float cap = caps[p];
     LBARRIER();
-    if (kstar == NONE_IDX || B == 0) {        /* an empty attack (or no body) */
+    if (kstar == NONE_IDX || B == 0 || lb0 > cap + SLACK) {   /* empty, no body, beyond cap */
         if (lid == 0) {
             out_d[p] = INFINITY;
             out_t[p] = NAN;
@@ -215,9 +222,10 @@ __kernel void pair_min_distance(__global const float *att,         /* (NA, 5) x 
             __global const float *s = att + (size_t)k * 5;
             const loc_t L = locate(s[4], slo, shi, seg_t0, seg_edge, e_off, seg_f0, seg_rate);
             const float lb = sdist(s, (1.0f - L.w) * fb[L.g0] + L.w * fb[L.g1], seg_place[L.j]);
-            if (lb > best + SLACK)
+            if (lb > fmin(best, cap) + SLACK)
                 continue;
-            body_min(s, k, L, B, nblk, blk, es, bb, seg_place, best, &best, &bk, &bbest);
+            body_min(s, k, L, B, nblk, blk, es, bb, seg_place, fmin(best, cap), &best, &bk,
+                     &bbest);
         }
     }
     reduce(red_d, red_k, red_b, best, bk, bbest, lid, wg);

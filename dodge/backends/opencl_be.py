@@ -284,8 +284,8 @@ class OpenCLBackend:
 
     def pair_min_distance(self, att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, pa,
                           stop_below=None, caps=None):
-        """``caps``: the rule of :func:`~dodge.backends.numpy_ref.mark_capped`, applied to
-        the exact distances (the kernel does not skip by them yet)."""
+        """``caps``: the rule of :func:`~dodge.backends.numpy_ref.mark_capped` (the kernel
+        skips what cannot come within them, then the rule on its distances)."""
         P = len(pa)
         dmin = np.full(P, np.inf, np.float32)
         tmin = np.full(P, np.nan, np.float32)
@@ -295,12 +295,14 @@ class OpenCLBackend:
         if P == 0 or len(att) == 0 or B == 0:
             return mark_capped(mark_stopped((dmin, tmin, bidx, aidx), stop_below), caps)
         d = self.rt.to_device
+        # kept alive until the launch has finished (to_device may use it in place)
+        caps32 = np.ascontiguousarray(np.full(P, np.inf) if caps is None else caps, np.float32)
         d_es, d_fb, d_bb, nblk, _keep = self._body_buffers(es)
         outs = [(h, self.rt.out_buffer(h)) for h in (dmin, tmin, bidx, aidx)]
         L = self.cl.LocalMemory
         args = (d(att), d(att_off), d_es, d(e_off), d(s_off), d(se), d(st0), d(sf0), d(srate),
                 d(sp), d(pa), np.int32(B), d_fb, d_bb, np.int32(nblk), np.int32(SPHERE_BLOCK),
-                stop_f32(stop_below), *(b for _, b in outs),
+                stop_f32(stop_below), d(caps32), *(b for _, b in outs),
                 L(4 * self.wg), L(4 * self.wg), L(4 * self.wg))
         self._run(self._kernel("distance.cl", "pair_min_distance"), P, args, outs)
         # the kernel stops a pair at its first distance below stop_below (exact otherwise);
