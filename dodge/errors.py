@@ -38,3 +38,21 @@ class GraphFileError(DodgeError, ValueError):
 
 class BackendUnavailable(DodgeError, RuntimeError):
     """A back end was asked for by name but cannot run on this machine."""
+
+
+class QueryError(DodgeError, ValueError):
+    """One query of a batch cannot be searched (a state that does not fit the graph, an
+    attack beyond the horizon).  ``str(err)`` is ``"query <i>: <reason>"``.
+
+    Attributes: ``query`` (int, the query's index in the batch the caller passed),
+    ``reason`` (str).
+    """
+
+    def __init__(self, query: int, reason: str):
+        self.query = int(query)
+        self.reason = reason
+        super().__init__(f"query {self.query}: {reason}")
+
+    def shifted(self, first: int) -> "QueryError":
+        """The same error for a block whose first query is query ``first`` of the batch."""
+        return QueryError(self.query + int(first), self.reason)

@@ -59,6 +59,12 @@ def test_blocks_give_the_same_result(boxing_graph, batch_queries):
     bad[130] = State(10 ** 6, 0.0)
     with pytest.raises(ValueError, match=r"^query 130: State.edge"):
         eng.dodge_batch(bad, balls, block=128)
+    # the index is an attribute too, for every block size and in the threads of blocks
+    from dodge.errors import QueryError
+    for blk in (7, 128, len(states)):
+        with pytest.raises(QueryError) as info:
+            eng.dodge_batch(bad, balls, block=blk)
+        assert info.value.query == 130 and info.value.reason.startswith("State.edge")
     with pytest.raises(ValueError, match="block"):
         eng.dodge_batch(states, balls, block=0)
 

@@ -12,7 +12,6 @@ go straight to the implementation.
 """
 from __future__ import annotations
 
-import re
 import threading
 import time
 
@@ -26,6 +25,7 @@ from .config import SearchConfig
 from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed,
                    grid_path_table)
 from .paths import PathTable, enumerate_paths
+from ..errors import QueryError
 from .prepare import Queries, as_queries, prepare_batch
 from .batch import SOURCES, BatchResult, evaluate_batch, finish, merge_rows
 from .reactive_eval import evaluate_reactive, search_reactive
@@ -200,8 +200,8 @@ class Engine:
         att = attack.spheres if isinstance(attack, Attack) else validate_attack_array(attack)
         try:
             return prepare_batch(self, [state], [att])[0]
-        except ValueError as e:
-            raise ValueError(str(e).removeprefix("query 0: ")) from None
+        except QueryError as e:
+            raise ValueError(e.reason) from None
 
     def candidates(self, q, exhaustive=False):
         """``(PathTable, source)`` for a prepared query (:meth:`_candidates_batch` of one)."""
@@ -334,13 +334,10 @@ class Engine:
         t = time.perf_counter()
         try:
             qs = prepare_batch(self, states, atts)
-        except ValueError as e:
-            msg = str(e)
-            if n == 1 and first == 0:
-                msg = msg.removeprefix("query 0: ")
-            elif first:
-                msg = re.sub(r"^query (\d+):", lambda m: f"query {int(m.group(1)) + first}:", msg)
-            raise ValueError(msg) from None
+        except QueryError as e:
+            if n == 1 and first == 0:           # a single query: the reason alone
+                raise ValueError(e.reason) from None
+            raise e.shifted(first) from None
         _add_ms(ms, "prepare", t)
         if not cfg.entries:
             return finish(self._graph_block(qs, exhaustive, ms))

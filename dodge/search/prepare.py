@@ -16,6 +16,7 @@ import numba as nb
 import numpy as np
 
 from .. import transform2d as T2
+from ..errors import QueryError
 
 
 @nb.njit(cache=True, inline="always")
@@ -178,8 +179,8 @@ def prepare_batch(engine, states, atts) -> "Queries":
     """Prepared queries (:class:`Queries`) for ``states`` and validated ``(K, 5)`` attack
     arrays.
 
-    Raises ``ValueError`` naming the query index for a state that does not fit
-    the graph or an attack that starts beyond the horizon.
+    Raises :class:`~dodge.errors.QueryError` (a ``ValueError``; ``.query`` is the index)
+    for a state that does not fit the graph or an attack that starts beyond the horizon.
     """
     g = engine.graph
     a = g.arrays
@@ -193,13 +194,13 @@ def prepare_batch(engine, states, atts) -> "Queries":
     bad = np.nonzero((edge < 0) | (edge >= g.n_edges))[0]
     if bad.size:
         i = int(bad[0])
-        raise ValueError(f"query {i}: State.edge = {edge[i]} is not an edge of the graph "
+        raise QueryError(i, f"State.edge = {edge[i]} is not an edge of the graph "
                          f"(0..{g.n_edges - 1})")
     dur = engine.dur[edge]
     bad = np.nonzero(tim > dur + 1e-9)[0]
     if bad.size:
         i = int(bad[0])
-        raise ValueError(f"query {i}: State.time = {tim[i]:.4f} s is past the end of edge "
+        raise QueryError(i, f"State.time = {tim[i]:.4f} s is past the end of edge "
                          f"{edge[i]} ({dur[i]:.4f} s)")
     counts = np.fromiter((len(x) for x in atts), np.int64, n)
     att_off = np.concatenate([[0], np.cumsum(counts)])
@@ -208,7 +209,7 @@ def prepare_batch(engine, states, atts) -> "Queries":
     bad = np.nonzero(first > cfg.horizon)[0]
     if bad.size:
         i = int(bad[0])
-        raise ValueError(f"query {i}: attack[0].t = {first[i]:.3f} s is beyond the search "
+        raise QueryError(i, f"attack[0].t = {first[i]:.3f} s is beyond the search "
                          f"horizon ({cfg.horizon} s): nothing to dodge yet")
     lead = np.maximum(0.0, dur - tim)
     end = engine._edge_end[edge]
