@@ -199,26 +199,22 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     qidx, p = qidx[ki], p[ki]
     lead, cur_edge, cur_f0, cur_place = lead[ki], cur_edge[ki], cur_f0[ki], cur_place[ki]
     is_dodge = table.dodge_edge >= 0
-    (seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dwin, dplace,
-     end_t) = TM.build_timelines(table.offsets, table.edges, p, engine.dur, a["edge_flags"],
-                                 engine._edge_end, engine.fps, cur_edge, cur_f0, lead, cur_place,
-                                 engine._dodge_t, table.dodge_edge)
-    evaluate_timelines(engine, qs, qidx, p, table.dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
-                       seg_rate, seg_place, dwin, dplace, end_t, table.offsets, table.edges,
+    tl = TM.Timelines(*TM.build_timelines(
+        table.offsets, table.edges, p, engine.dur, a["edge_flags"], engine._edge_end, engine.fps,
+        cur_edge, cur_f0, lead, cur_place, engine._dodge_t, table.dodge_edge))
+    evaluate_timelines(engine, qs, qidx, p, table.dodge_edge, tl, table.offsets, table.edges,
                        exhaustive, out, rows, prune=cfg.pruning and not exhaustive)
 
 
-def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t0, seg_f0,
-                       seg_rate, seg_place, dwin, dplace, end_t, path_off, path_edges,
+def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_off, path_edges,
                        exhaustive, out: BatchResult, rows, entry_seg=None, entry_tau=None,
                        prune=None, alive=None):
     """Stages 4–5 and the choice for retimed candidates of queries ``rows``.
 
-    Every candidate is a timeline (CSR segments as
-    :func:`dodge.search.timing.build_timelines` gives them), ``dodge_edge``
-    (-1: plain), ``dwin (n, 2)`` its retimed dodge range (query s),
-    ``dplace (n, 4)`` the dodge edge's frame in the node frame, ``p``,
-    ``path_off``/``path_edges`` the edges after the current one.  Reactive
+    Every candidate is a timeline (:class:`~dodge.search.timing.Timelines`,
+    with its retimed dodge range and the dodge edge's placement), ``dodge_edge``
+    (-1: plain), ``p``, ``path_off``/``path_edges`` the edges after the
+    current one.  Reactive
     candidates also give ``entry_seg`` (index in their timeline of the first
     run-up segment, -1 none) and ``entry_tau`` (s).  Fills ``out[rows]``
     (after_pruning, evaluated, safe, reason and the chosen candidates).
@@ -232,6 +228,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     col = 1 if cfg.align == "arrival" else 0
     n = len(p)
     is_dodge = dodge_edge >= 0
+    seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place, dwin, dplace, end_t = tl
     # the attacks of the queries, CSR, in each query's node frame
     att_off = qs.att_off.astype(np.int32)
     att32 = np.ascontiguousarray(qs.att, np.float32)

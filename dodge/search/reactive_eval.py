@@ -9,6 +9,7 @@ the rest go through the same pruning, distance and choice as graph paths
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -16,6 +17,7 @@ import numpy as np
 from ..backends.numba_be import in_serial_thread
 from .batch import NO_PATH, NO_TIMING, BatchResult, evaluate_timelines, merge_rows
 from .reactive import enumerate_reactive
+from .timing import Timelines
 
 
 def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=None) -> None:
@@ -55,11 +57,10 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
         with ThreadPoolExecutor(2) as ex:
             parts = list(ex.map(lambda r: enum(*r), ((0, mid), (mid, nq))))
         parts[1] = (parts[1][0] + mid,) + tuple(parts[1][1:])
-        (cq, dedge, p, tau, blend_ok, seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place,
-         dwin, dplace, end_t, path_off, path_edges, entry_seg) = _concat(parts)
+        rc = ReactiveCandidates.of(_concat(parts))
     else:
-        (cq, dedge, p, tau, blend_ok, seg_off, seg_edge, seg_t0, seg_f0, seg_rate, seg_place,
-         dwin, dplace, end_t, path_off, path_edges, entry_seg) = enum(0, nq)
+        rc = ReactiveCandidates.of(enum(0, nq))
+    cq, p, blend_ok = rc.query, rc.p, rc.blend_ok
     out.candidates[rows] += np.bincount(cq, minlength=nq).astype(np.int32)
     out.t_align[rows] = q_target
     out.w_node[rows] = qs.w_node
@@ -70,10 +71,40 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
     out.reason[rows[has]] = NO_TIMING
     if keep.size == 0:
         return
-    evaluate_timelines(engine, qs, cq, p, dedge, seg_off, seg_edge, seg_t0, seg_f0, seg_rate,
-                       seg_place, dwin, dplace, end_t, path_off, path_edges, exhaustive, out,
-                       rows, entry_seg=entry_seg, entry_tau=tau,
-                       prune=cfg.prune_entries and not exhaustive, alive=blend_ok)
+    evaluate_timelines(engine, qs, cq, p, rc.dodge_edge, rc.timelines, rc.path_off,
+                       rc.path_edges, exhaustive, out, rows, entry_seg=rc.entry_seg,
+                       entry_tau=rc.tau, prune=cfg.prune_entries and not exhaustive,
+                       alive=blend_ok)
+
+
+class ReactiveCandidates(NamedTuple):
+    """The reactive candidates of a batch (:func:`~dodge.search.reactive.enumerate_reactive`).
+
+    query : (n,) int64 -- the query (position in the batch) of each candidate
+    dodge_edge : (n,) int32 -- its dodge edge (-1: the plain continuation)
+    p : (n,) float64 -- the run-up's retiming
+    tau : (n,) float64 s -- the entry time (NaN: plain)
+    blend_ok : (n,) bool -- no attack sphere meets the entry blend
+    timelines : :class:`~dodge.search.timing.Timelines`
+    path_off, path_edges : int32 CSR -- the edges after the current one
+    entry_seg : (n,) int64 -- index in its timeline of the first run-up segment (-1: plain)
+    """
+
+    query: np.ndarray
+    dodge_edge: np.ndarray
+    p: np.ndarray
+    tau: np.ndarray
+    blend_ok: np.ndarray
+    timelines: Timelines
+    path_off: np.ndarray
+    path_edges: np.ndarray
+    entry_seg: np.ndarray
+
+    @classmethod
+    def of(cls, raw: tuple) -> "ReactiveCandidates":
+        """From the enumerator's flat tuple (the numba function returns one)."""
+        return cls(raw[0], raw[1], raw[2], raw[3], raw[4], Timelines(*raw[5:14]), raw[14],
+                   raw[15], raw[16])
 
 
 #: batches of at least this many queries enumerate their candidates in two threads

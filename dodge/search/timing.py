@@ -14,6 +14,8 @@ Everything here is numba over all candidates of a query (or batch) at once.
 from __future__ import annotations
 
 import numba as nb
+from typing import NamedTuple
+
 import numpy as np
 
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
@@ -74,6 +76,32 @@ def _place(c, s, tx, tz, e0, e1, e2):
     cy = np.cos(e2)
     sy = np.sin(e2)
     return c * cy - s * sy, s * cy + c * sy, x, z
+
+
+
+class Timelines(NamedTuple):
+    """Candidates' retimed timelines, CSR over candidates (``n``) and segments (``NS``).
+
+    seg_off : (n+1,) int32 -- candidate ``k`` owns segments ``[seg_off[k], seg_off[k+1])``
+    seg_edge : (NS,) int32 -- the edge each segment plays
+    seg_t0 : (NS,) float64 s -- query time at which it starts
+    seg_f0 : (NS,) float64 frames -- the edge's (fractional) frame at ``seg_t0``
+    seg_rate : (NS,) float64 frames/s of query time (``fps * p`` where retimed)
+    seg_place : (NS, 4) float64 -- edge-local frame → node frame (cos, sin, tx, tz)
+    dwin : (n, 2) float64 s -- the retimed dodge range in query time (NaN: plain)
+    dplace : (n, 4) float64 -- the dodge edge's frame in the node frame
+    end_t : (n,) float64 s -- the timeline's end
+    """
+
+    seg_off: np.ndarray
+    seg_edge: np.ndarray
+    seg_t0: np.ndarray
+    seg_f0: np.ndarray
+    seg_rate: np.ndarray
+    seg_place: np.ndarray
+    dwin: np.ndarray
+    dplace: np.ndarray
+    end_t: np.ndarray
 
 
 @nb.njit(cache=True)
