@@ -69,3 +69,22 @@ def test_reference_single_queries(boxing_graph, reference):
             assert r.kind == ("", "dodge", "evade")[int(want["kind"][i])]
             o = want["path_offsets"]
             assert list(r.path) == list(want["path_edges"][o[i]:o[i + 1]])
+
+
+def test_reference_without_distance_bounds(boxing_graph, reference, monkeypatch):
+    """The bounded distance stage (the default) and every safe candidate's exact distance
+    (``bound=False``) give the same results, also when every block is bounded."""
+    import dodge.search.batch as B
+    from dodge.search.config import SearchConfig
+    states, batch, want = reference
+    got = Engine(boxing_graph, backend="numba", config=SearchConfig(bound=False)).dodge_batch(
+        states, batch)
+    _compare(pack(got), want)
+    monkeypatch.setattr(B, "BOUND_MIN", 1)
+    eng = Engine(boxing_graph, backend="numba")
+    for i in range(0, 60, 6):                              # single queries, bounded
+        one = eng.dodge_batch(states[i:i + 1], AttackBatch(batch.spheres[i:i + 1],
+                                                           batch.counts[i:i + 1]))
+        assert bool(one.found[0]) == bool(want["found"][i])
+        if one.found[0]:
+            assert float(one.V[0]) == pytest.approx(float(want["V"][i]), rel=1e-9, abs=1e-9)

@@ -286,7 +286,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_o
             caps=caps)
         return d.astype(np.float64), t
 
-    bound = cfg.bound and cfg.wd > 0
+    # a few candidates (a single game-loop query) are faster in one launch
+    bound = cfg.bound and cfg.wd > 0 and ii.size >= BOUND_MIN
     if bound:
         # safety of every survivor: only attack spheres that can come within the clearance
         md, tmin = distances(ii, np.full(ii.size, cfg.clearance))
@@ -346,6 +347,10 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_o
             rec.update(entry_seg=int(entry_seg[k]), entry_t=float(entry_tau[k]),
                        blend_s=float(engine.blend_s))
         out.seg["chosen"][int(row)] = rec
+
+
+#: candidates from which the distance stage bounds its work (below: one exact launch)
+BOUND_MIN = 256
 
 
 def _bound_distances(cfg, md, tmin, safe, Va, Vt, qi, dist) -> None:

@@ -59,7 +59,9 @@ class SearchConfig:
         bound of V gets its exact distance and the others only up to the
         distance at which they could still beat it).  The same choice,
         distances and counts as ``False`` (every safe candidate exact), which
-        is kept as the reference and for benchmarks.
+        is kept as the reference and for benchmarks.  Blocks of fewer than
+        ``batch.BOUND_MIN`` candidates (a single query) take one exact launch
+        either way: there the extra launches cost more than they save.
     """
 
     horizon: float = 2.0
