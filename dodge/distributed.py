@@ -14,10 +14,10 @@ limits numba to one thread and PoCL to one compute thread, so one Dask
 worker process with one thread uses one core (start workers with
 ``--nthreads 1``; see ``docs/batch.md``).
 
-Results travel as :func:`pack` dicts of arrays (the same layout as the
-``dodge-results/1`` file of :mod:`dodge.score`); :func:`merge` concatenates
-:class:`BatchResult` s.  Dask is imported only inside the functions that
-need a client.
+Results travel as :func:`~dodge.search.results.pack` dicts of arrays (the
+same layout as the ``dodge-results/1`` file of :mod:`dodge.score`);
+:func:`merge` is :meth:`BatchResult.concat`.  Dask is imported only inside
+the functions that need a client.
 """
 from __future__ import annotations
 
@@ -26,106 +26,17 @@ import threading
 
 import numpy as np
 
-from .search.batch import BatchResult
+# the results' wire format lives with the results; re-exported here for compatibility
+from .search.results import (ENTRY_FIELDS, PACKED_KEYS, RESULT_FIELDS,  # noqa: F401
+                             SEG_FIELDS, BatchResult, pack, results_equal, unpack)
 
 __all__ = ["ClusterRunner", "dodge_batch", "merge", "pack", "results_equal", "unpack", "warm_up"]
 
-RESULT_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
-                 "t_align", "t_dodge", "dodge_edge", "source", "candidates", "after_timing",
-                 "after_pruning", "evaluated", "safe", "grid_candidates", "w_node", "dodge_window",
-                 "safe_dodges")
-SEG_FIELDS = ("edge", "t0", "f0", "rate", "place")
-ENTRY_FIELDS = ("entry_seg", "entry_t", "blend_s")     # per chosen row; -1 / NaN: no entry
-PACKED_KEYS = frozenset(RESULT_FIELDS + ("path_offsets", "path_edges", "seg_rows", "seg_offsets",
-                                         "seg_end_t") + tuple("seg_" + k for k in SEG_FIELDS)
-                        + tuple("seg_" + k for k in ENTRY_FIELDS))
-
-
-# --------------------------------------------------------------------------- wire format
-def pack(r: BatchResult) -> dict:
-    """A :class:`BatchResult` as a flat dict of arrays.
-
-    The scalar fields ``(n,)`` (``w_node (n, 3)``), the chosen paths CSR
-    (``path_offsets (n+1,) int32``, ``path_edges``), and the chosen timelines
-    CSR: ``seg_rows (m,) int32`` (the rows with a result), ``seg_offsets
-    (m+1,) int64``, ``seg_edge`` int32, ``seg_t0`` s, ``seg_f0`` frames,
-    ``seg_rate`` frames/s, ``seg_place (S, 4)`` (cos, sin, tx, tz, node frame),
-    ``seg_end_t (m,)`` s.
-    """
-    d = {k: np.asarray(getattr(r, k)) for k in RESULT_FIELDS}
-    d["path_offsets"] = np.asarray(r.path_offsets, np.int32)
-    d["path_edges"] = np.asarray(r.path_edges, np.int32)
-    ch = r.seg.get("chosen", {})
-    rows = np.array(sorted(ch), np.int32)
-    d["seg_rows"] = rows
-    d["seg_offsets"] = np.concatenate([[0], np.cumsum([len(ch[i]["edge"]) for i in rows])]
-                                      ).astype(np.int64)
-    for k in SEG_FIELDS:
-        parts = [np.asarray(ch[i][k]) for i in rows]
-        if parts:
-            d["seg_" + k] = np.concatenate(parts)
-        else:
-            d["seg_" + k] = np.zeros((0, 4) if k == "place" else 0,
-                                     np.int32 if k == "edge" else np.float64)
-    d["seg_end_t"] = np.array([ch[i]["end_t"] for i in rows], np.float64)
-    d["seg_entry_seg"] = np.array([ch[i].get("entry_seg", -1) for i in rows], np.int64)
-    d["seg_entry_t"] = np.array([ch[i].get("entry_t", np.nan) for i in rows], np.float64)
-    d["seg_blend_s"] = np.array([ch[i].get("blend_s", np.nan) for i in rows], np.float64)
-    return d
-
-
-def unpack(d) -> BatchResult:
-    """The inverse of :func:`pack`."""
-    n = int(np.asarray(d["found"]).shape[0])
-    r = BatchResult(n, **{k: np.array(d[k]) for k in RESULT_FIELDS})
-    r.path_offsets = np.array(d["path_offsets"], np.int32)
-    r.path_edges = np.array(d["path_edges"], np.int32)
-    so = np.asarray(d["seg_offsets"])
-    chosen = {}
-    for j, row in enumerate(np.asarray(d["seg_rows"]).tolist()):
-        s0, s1 = so[j], so[j + 1]
-        rec = {k: np.array(d["seg_" + k][s0:s1]) for k in SEG_FIELDS}
-        rec["path"] = r.path(row).copy()
-        rec["end_t"] = float(d["seg_end_t"][j])
-        if "seg_entry_seg" in d and int(d["seg_entry_seg"][j]) >= 0:
-            rec.update(entry_seg=int(d["seg_entry_seg"][j]), entry_t=float(d["seg_entry_t"][j]),
-                       blend_s=float(d["seg_blend_s"][j]))
-        chosen[row] = rec
-    if chosen:
-        r.seg["chosen"] = chosen
-    return r
-
-
-def _merge_packed(ps) -> dict:
-    d = {k: np.concatenate([p[k] for p in ps]) for k in RESULT_FIELDS}
-    base = np.cumsum([0] + [len(p["found"]) for p in ps])
-    pbase = np.cumsum([0] + [len(p["path_edges"]) for p in ps])
-    sbase = np.cumsum([0] + [len(p["seg_edge"]) for p in ps])
-    d["path_offsets"] = np.concatenate([[0]] + [p["path_offsets"][1:] + pbase[i]
-                                                for i, p in enumerate(ps)]).astype(np.int32)
-    d["path_edges"] = np.concatenate([p["path_edges"] for p in ps]).astype(np.int32)
-    d["seg_rows"] = np.concatenate([p["seg_rows"] + base[i] for i, p in enumerate(ps)]
-                                   ).astype(np.int32)
-    d["seg_offsets"] = np.concatenate([[0]] + [p["seg_offsets"][1:] + sbase[i]
-                                                for i, p in enumerate(ps)]).astype(np.int64)
-    for k in SEG_FIELDS + ("end_t",) + ENTRY_FIELDS:
-        d["seg_" + k] = np.concatenate([p["seg_" + k] for p in ps])
-    return d
-
-
-def results_equal(a: BatchResult, b: BatchResult) -> bool:
-    """Whether two results hold exactly the same arrays (NaN equal to NaN, dtypes equal)."""
-    pa, pb = pack(a), pack(b)
-    return all(pa[k].dtype == pb[k].dtype and np.array_equal(
-        pa[k], pb[k], equal_nan=pa[k].dtype.kind == "f") for k in PACKED_KEYS)
-
 
 def merge(results) -> BatchResult:
-    """Concatenate :class:`BatchResult` s (or packed dicts) in order; rows renumbered."""
-    ps = [r if isinstance(r, dict) else pack(r) for r in results]
-    if not ps:
-        raise ValueError("merge: no results")
-    return unpack(_merge_packed(ps))
+    """Concatenate :class:`BatchResult` s (or packed dicts) in order; rows renumbered
+    (:meth:`BatchResult.concat`, kept here for compatibility)."""
+    return BatchResult.concat(list(results))
 
 
 # --------------------------------------------------------------------------- worker side

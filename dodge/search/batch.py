@@ -7,30 +7,19 @@ choice) on the candidates of any number of queries with one launch per
 kernel; :meth:`Engine.dodge` is this function on a batch of one, so batch
 and single results are identical by construction.
 
-Results are struct-of-arrays (:class:`BatchResult`), the chosen paths CSR.
+Results are struct-of-arrays (:class:`~dodge.search.results.BatchResult`), the chosen
+paths and timelines CSR.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from . import timing as TM
 from .paths import PathTable
-
-# reason codes (BatchResult.reason)
-FOUND, NO_PATH, NO_TIMING, ALL_PRUNED, ALL_HIT = 0, 1, 2, 3, 4
-REASONS = {
-    FOUND: "",
-    NO_PATH: "no path from the next node within the horizon",
-    NO_TIMING: "no candidate can be retimed to meet the attack (p outside its bounds or "
-               "nothing to scale)",
-    ALL_PRUNED: "every candidate's body-always region meets the attack",
-    ALL_HIT: "every candidate comes closer than the clearance to the attack (hit)",
-}
-SOURCES = ("grid", "full", "exhaustive", "reactive")
-KINDS = ("", "dodge", "evade")
+# the results live in .results; these names stay importable from here
+from .results import (ALL_HIT, ALL_PRUNED, FOUND, KINDS, NO_PATH, NO_TIMING,  # noqa: F401
+                      REASONS, SOURCES, BatchResult, merge_rows)
 
 
 def inv_placement(pl: np.ndarray) -> np.ndarray:
@@ -42,117 +31,6 @@ def inv_placement(pl: np.ndarray) -> np.ndarray:
     out[:, 2] = -(c * tx - s * tz)
     out[:, 3] = -(s * tx + c * tz)
     return out
-
-
-@dataclass
-class BatchResult:
-    """Results of ``n`` queries, struct-of-arrays.
-
-    Attributes (all ``(n,)`` unless noted)
-    --------------------------------------
-    found : bool; reason : int8 code (``REASONS``); kind : int8 (0 none, 1 dodge, 2 evade)
-    p, Va, Vd, Vt, V, min_distance (m), t_min (s), t_align (s), t_dodge (s) : float64
-    dodge_edge : int32 (-1 none); source : int8 index into ``SOURCES``
-    dodge_window : (n, 2) float64 -- query seconds of the retimed dodge range (start, end)
-    candidates, after_timing, after_pruning, evaluated, safe : int32 counts per stage
-    safe_dodges : int32 -- safe candidates that are dodges (Va < 1), whatever was chosen
-    grid_candidates : int32 (the grid's count when the full enumeration followed)
-    path_offsets (n+1,), path_edges : int32 CSR of the chosen paths
-    seg_* : CSR of the chosen timelines (for synthesis), ``seg_offsets (n+1,)``
-    """
-
-    n: int
-    found: np.ndarray = None
-    reason: np.ndarray = None
-    kind: np.ndarray = None
-    p: np.ndarray = None
-    Va: np.ndarray = None
-    Vd: np.ndarray = None
-    Vt: np.ndarray = None
-    V: np.ndarray = None
-    min_distance: np.ndarray = None
-    t_min: np.ndarray = None
-    t_align: np.ndarray = None
-    t_dodge: np.ndarray = None
-    dodge_edge: np.ndarray = None
-    source: np.ndarray = None
-    candidates: np.ndarray = None
-    after_timing: np.ndarray = None
-    after_pruning: np.ndarray = None
-    evaluated: np.ndarray = None
-    safe: np.ndarray = None
-    safe_dodges: np.ndarray = None
-    grid_candidates: np.ndarray = None
-    path_offsets: np.ndarray = None
-    path_edges: np.ndarray = None
-    seg: dict = field(default_factory=dict, repr=False)
-    w_node: np.ndarray = None
-    dodge_window: np.ndarray = None
-    #: frames/s of the graph that made it (set by :meth:`Engine.dodge_batch`; NaN when merged
-    #: or read from a file): ``result[i]`` needs it for the scaled edges
-    fps: float = float("nan")
-
-    @classmethod
-    def empty(cls, n: int) -> "BatchResult":
-        f = np.full
-        return cls(n, found=np.zeros(n, bool), reason=f(n, NO_PATH, np.int8),
-                   kind=np.zeros(n, np.int8), p=np.ones(n), Va=f(n, np.nan), Vd=f(n, np.nan),
-                   Vt=f(n, np.nan), V=f(n, np.inf), min_distance=f(n, np.nan), t_min=f(n, np.nan),
-                   t_align=f(n, np.nan), t_dodge=f(n, np.nan), dodge_edge=f(n, -1, np.int32),
-                   source=np.zeros(n, np.int8), candidates=np.zeros(n, np.int32),
-                   after_timing=np.zeros(n, np.int32), after_pruning=np.zeros(n, np.int32),
-                   evaluated=np.zeros(n, np.int32), safe=np.zeros(n, np.int32),
-                   safe_dodges=np.zeros(n, np.int32),
-                   grid_candidates=np.zeros(n, np.int32), w_node=np.zeros((n, 3)),
-                   dodge_window=f((n, 2), np.nan))
-
-    def path(self, i: int) -> np.ndarray:
-        return self.path_edges[self.path_offsets[i]:self.path_offsets[i + 1]]
-
-    def reason_text(self, i: int) -> str:
-        return REASONS[int(self.reason[i])]
-
-    # ------------------------------------------------------------------ at a glance (issue 15)
-    def __len__(self) -> int:
-        return int(self.n)
-
-    def __getitem__(self, i) -> "DodgeResult":  # noqa: F821
-        """Row ``i`` as a :class:`~dodge.search.result.DodgeResult` (built from the arrays;
-        see :meth:`row`)."""
-        return self.row(i)
-
-    def row(self, i: int, fps: float | None = None):
-        """Row ``i`` as a DodgeResult, equal to ``Engine.result(self, i)``; ``fps`` (the
-        graph's frames/s) is needed only when :attr:`fps` is unknown (a result read back)."""
-        from .glance import batch_row
-        return batch_row(self, i, fps)
-
-    def to_pandas(self):
-        """A ``pandas.DataFrame``, one row per query (columns: :func:`dodge.search.glance.
-        batch_columns`: found, kind, V, Va, Vd, Vt, p, min_distance, t_align, t_dodge,
-        dodge_start/end, source, reason, stage counts, path_edges)."""
-        try:
-            import pandas as pd
-        except ImportError:
-            raise ImportError("BatchResult.to_pandas needs pandas, which is not installed: "
-                              "pip install pandas (or pip install 'dodge[notebooks]')") from None
-        from .glance import batch_columns
-        return pd.DataFrame(batch_columns(self))
-
-    def __repr__(self) -> str:
-        from .glance import batch_repr
-        return batch_repr(self)
-
-    def _repr_html_(self) -> str:
-        from .glance import batch_html
-        return batch_html(self)
-
-    def summary(self) -> dict:
-        n = max(self.n, 1)
-        return dict(queries=self.n, found=int(self.found.sum()), dodges=int((self.kind == 1).sum()),
-                    evasions=int((self.kind == 2).sum()), share_found=float(self.found.sum() / n),
-                    grid=int((self.source == 0).sum()), full=int((self.source == 1).sum()),
-                    reactive=int((self.source == 3).sum()))
 
 
 def query_arrays(qs, qidx):
@@ -325,52 +203,6 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     out.t_dodge[r] = np.where(dodge_edge[bk] >= 0, dwin[bk, col], np.nan)
     out.dodge_window[r] = dwin[bk]
     # chosen paths and timelines
-    out.seg.setdefault("chosen", {})
-    for row, k in zip(r, bk):
-        s0, s1 = seg_off[k], seg_off[k + 1]
-        rec = dict(
-            path=path_edges[path_off[k]:path_off[k + 1]].copy(), edge=seg_edge[s0:s1].copy(),
-            t0=seg_t0[s0:s1].copy(), f0=seg_f0[s0:s1].copy(), rate=seg_rate[s0:s1].copy(),
-            place=seg_place[s0:s1].copy(), end_t=float(end_t[k]))
-        if entry_seg is not None and entry_seg[k] >= 0:
-            rec.update(entry_seg=int(entry_seg[k]), entry_t=float(entry_tau[k]),
-                       blend_s=float(engine.blend_s))
-        out.seg["chosen"][int(row)] = rec
-
-
-_ROW_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
-               "t_align", "t_dodge", "dodge_edge", "source", "w_node", "dodge_window")
-_COUNT_FIELDS = ("candidates", "after_timing", "after_pruning", "evaluated", "safe",
-                 "safe_dodges")
-
-
-def merge_rows(out: BatchResult, rows, sub: BatchResult) -> None:
-    """Fold ``sub`` (results of queries ``out[rows]`` by another search) into ``out``.
-
-    Stage counts add up; a row takes ``sub``'s choice where ``sub`` found a
-    safe path and ``out`` did not, or found one with a smaller V.
-    """
-    rows = np.asarray(rows, np.int64)
-    for f in _COUNT_FIELDS:
-        getattr(out, f)[rows] += getattr(sub, f)
-    out.grid_candidates[rows] = sub.grid_candidates
-    take = sub.found & (~out.found[rows] | (sub.V < out.V[rows]))
-    lost = ~sub.found & ~out.found[rows]
-    out.source[rows[~out.found[rows]]] = sub.source[~out.found[rows]]
-    out.reason[rows[lost]] = np.maximum(out.reason[rows[lost]], sub.reason[lost])
-    ch = out.seg.setdefault("chosen", {})
-    sch = sub.seg.get("chosen", {})
-    for j in np.nonzero(take)[0]:
-        r = int(rows[j])
-        for f in _ROW_FIELDS:
-            getattr(out, f)[r] = getattr(sub, f)[j]
-        ch[r] = sch[int(j)]
-
-
-def finish(out: BatchResult) -> BatchResult:
-    """Build the CSR of chosen paths from the per-row records."""
-    ch = out.seg.get("chosen", {})
-    paths = [ch[i]["path"] if i in ch else np.zeros(0, np.int32) for i in range(out.n)]
-    out.path_offsets = np.concatenate([[0], np.cumsum([len(x) for x in paths])]).astype(np.int32)
-    out.path_edges = (np.concatenate(paths) if paths else np.zeros(0)).astype(np.int32)
-    return out
+    segs = dict(edge=seg_edge, t0=seg_t0, f0=seg_f0, rate=seg_rate, place=seg_place)
+    out.set_chosen(r, bk, path_off, path_edges, seg_off, segs, end_t, entry_seg, entry_tau,
+                   engine.blend_s)

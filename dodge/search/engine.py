@@ -27,7 +27,7 @@ from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed
                    grid_path_table)
 from .paths import PathTable, enumerate_paths
 from .prepare import prepare_batch
-from .batch import SOURCES, BatchResult, evaluate_batch, finish, merge_rows
+from .batch import SOURCES, BatchResult, evaluate_batch, merge_rows
 from .reactive_eval import evaluate_reactive, search_reactive
 from .glance import batch_row
 from .result import DodgeResult
@@ -270,9 +270,9 @@ class Engine:
         if n <= blk:
             out = self._dodge_block(states, atts, exhaustive, ms, 0)
         else:
-            from ..distributed import merge
-            out = merge([self._dodge_block(states[a:a + blk], atts[a:a + blk], exhaustive, ms, a)
-                         for a in range(0, n, blk)])
+            out = BatchResult.concat([self._dodge_block(states[a:a + blk], atts[a:a + blk],
+                                                        exhaustive, ms, a)
+                                      for a in range(0, n, blk)])
         out.fps = self.fps                   # so that out[i] can tell the scaled edges
         return out
 
@@ -298,7 +298,7 @@ class Engine:
             raise ValueError(msg) from None
         _add_ms(ms, "prepare", t)
         if not cfg.entries:
-            return finish(self._graph_block(qs, exhaustive, ms))
+            return self._graph_block(qs, exhaustive, ms)
         t = time.perf_counter()
         out = BatchResult.empty(n)
         search_reactive(self, qs, exhaustive, out)
@@ -308,7 +308,7 @@ class Engine:
         if todo.size and cfg.graph_fallback:
             sub = self._graph_block([qs[i] for i in todo], exhaustive, ms)
             merge_rows(out, todo, sub)
-        return finish(out)
+        return out
 
     def _graph_block(self, qs, exhaustive, ms) -> BatchResult:
         """The graph search (grid, enumeration, fallback) for prepared queries ``qs``."""
@@ -393,7 +393,7 @@ class Engine:
         out = BatchResult.empty(1)
         evaluate_batch(self, [q], table, np.zeros(table.n_paths, np.int64), exhaustive, out,
                        np.arange(1))
-        return self.result(finish(out), 0)
+        return self.result(out, 0)
 
     # ------------------------------------------------------------------ synthesis
     def synthesize(self, state: State, result: DodgeResult, fps: float | None = None,

@@ -25,7 +25,7 @@ def batch_row(out, i: int, fps: float | None = None):
     :meth:`Engine.dodge_batch`.  A result read back from a file does not
     carry it: pass ``fps=graph.fps``.
     """
-    from .batch import KINDS, SOURCES
+    from .results import KINDS, SOURCES
     from .result import DodgeResult
     n = out.n
     if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
@@ -48,17 +48,13 @@ def batch_row(out, i: int, fps: float | None = None):
         raise ValueError("BatchResult: the graph's frame rate is unknown (a result merged or "
                          "read from a file): use result.row(i, fps=graph.fps) or "
                          "engine.result(result, i)")
-    ch = out.seg["chosen"][i]
-    seg = {k: ch[k] for k in ("edge", "t0", "f0", "rate", "place", "end_t")}
-    for k in ("entry_seg", "entry_t", "blend_s"):
-        if k in ch:
-            seg[k] = ch[k]
+    seg = out.timeline(i)
     seg["w_node"] = out.w_node[i].copy()
-    sc = np.abs(np.asarray(ch["rate"]) - fps) > 1e-9
-    scaled = np.unique(np.asarray(ch["edge"])[sc]).astype(np.int32)
+    sc = np.abs(seg["rate"] - fps) > 1e-9
+    scaled = np.unique(seg["edge"][sc]).astype(np.int32)
     return DodgeResult(
-        True, kind=KINDS[int(out.kind[i])], path=ch["path"], dodge_edge=int(out.dodge_edge[i]),
-        p=float(out.p[i]), scaled_edges=scaled, Va=float(out.Va[i]), Vd=float(out.Vd[i]),
+        True, kind=KINDS[int(out.kind[i])], path=out.path(i).copy(),
+        dodge_edge=int(out.dodge_edge[i]), p=float(out.p[i]), scaled_edges=scaled, Va=float(out.Va[i]), Vd=float(out.Vd[i]),
         Vt=float(out.Vt[i]), V=float(out.V[i]), min_distance=float(out.min_distance[i]),
         t_min=float(out.t_min[i]), t_align=float(out.t_align[i]),
         t_dodge=float(out.t_dodge[i]), counts=counts, source=src, segments=seg,
