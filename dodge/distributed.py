@@ -98,10 +98,17 @@ def _warm(graph_path, backend, config):
 
 # --------------------------------------------------------------------------- client side
 def _inputs(states, attacks):
+    """``(state arrays, AttackBatch)``: states as a sequence of State or already as the
+    arrays of :func:`dodge.score.states_arrays` (then kept as they are)."""
     from .attacks import AttackBatch
     from .score import states_arrays
     ab = attacks if isinstance(attacks, AttackBatch) else AttackBatch.from_attacks(attacks)
-    sa = states_arrays(list(states))
+    if isinstance(states, dict):
+        sa = dict(edge=np.asarray(states["edge"], np.int32).reshape(-1),
+                  time=np.asarray(states["time"], np.float64).reshape(-1),
+                  transform=np.asarray(states["transform"], np.float64).reshape(-1, 3))
+    else:
+        sa = states_arrays(list(states))
     if len(sa["edge"]) != len(ab):
         raise ValueError(f"dodge_batch: {len(sa['edge'])} states but {len(ab)} attacks")
     return sa, ab
@@ -116,10 +123,16 @@ class ClusterRunner:
     graph_path : str -- a graph file every worker can read (a shared filesystem)
     backend : str -- the back end the workers use; config : SearchConfig or None
     own_client : bool -- :meth:`close` closes ``client`` (it was opened for this runner)
+    in_flight : int or None -- chunks submitted and not yet collected (default twice the
+        workers, at least 2): a chunk's queries are made only when it is submitted, so
+        memory on the client does not grow with the number of chunks
+
+    What travels is arrays only: per chunk the states' ``edge, time, transform`` and the
+    attacks' ``spheres, counts`` out, the :func:`pack` dict of its results back.
     """
 
     def __init__(self, client, graph_path, backend="numba", config=None, exhaustive=False,
-                 own_client=False):
+                 own_client=False, in_flight=None):
         from .search.config import SearchConfig
         self.client = client
         self.own_client = own_client
@@ -127,6 +140,7 @@ class ClusterRunner:
         self.backend_name = backend
         self.config = config if config is not None else SearchConfig()
         self.exhaustive = exhaustive
+        self.in_flight = in_flight
 
     def close(self) -> None:
         """Close the client if this runner opened it (``dodge score --scheduler``)."""
@@ -135,23 +149,49 @@ class ClusterRunner:
 
     def run_chunks(self, states, attacks, chunks):
         """Yield ``(i, BatchResult)`` for each ``chunks[i] = (start, stop)`` as they finish."""
-        from dask.base import tokenize
-        from distributed import as_completed
+        from .score import ArrayQueries
         sa, ab = _inputs(states, attacks)
-        tok = tokenize(self.graph_path, self.backend_name, repr(self.config), sa["edge"],
-                       sa["time"], ab.counts)
+        for i, r, _ in self.run_queries(ArrayQueries(sa, ab), chunks):
+            yield i, r
+
+    def run_queries(self, queries, chunks):
+        """Yield ``(i, BatchResult, (state arrays, columns))`` for each ``chunks[i]`` as they
+        finish; ``queries`` is a query source (:class:`dodge.score.ArrayQueries`,
+        :class:`dodge.score.RandomQueries`): a chunk is made when it is submitted."""
+        import uuid
+
+        from distributed import as_completed
+        tok = uuid.uuid4().hex
+        window = self.in_flight
+        if window is None:
+            window = max(2, 2 * len(self.client.scheduler_info().get("workers", {})))
+        todo = iter(enumerate(chunks))
         futs = {}
-        for i, (a, b) in enumerate(chunks):
-            f = self.client.submit(_run_chunk, self.graph_path, self.backend_name, self.config,
-                                   self.exhaustive, sa["edge"][a:b], sa["time"][a:b],
-                                   sa["transform"][a:b], ab.spheres[a:b], ab.counts[a:b],
-                                   key=f"dodge-chunk-{tok}-{a}-{b}", pure=False)
-            futs[f] = i
-        for f in as_completed(list(futs)):
-            i = futs.pop(f)
-            d = f.result()
-            f.release()
-            yield i, unpack(d)
+
+        def submit(ac):
+            for i, (a, b) in todo:
+                sa, ab, cols = queries.chunk(a, b)
+                f = self.client.submit(_run_chunk, self.graph_path, self.backend_name,
+                                       self.config, self.exhaustive, sa["edge"], sa["time"],
+                                       sa["transform"], ab.spheres, ab.counts,
+                                       key=f"dodge-chunk-{tok}-{a}-{b}", pure=False)
+                futs[f] = (i, sa, cols)
+                ac.add(f)
+                return
+
+        ac = as_completed()
+        try:
+            for _ in range(int(window)):
+                submit(ac)
+            for f in ac:
+                i, sa, cols = futs.pop(f)
+                d = f.result()
+                f.release()
+                submit(ac)
+                yield i, unpack(d), (sa, cols)
+        finally:
+            for f in futs:
+                f.cancel()
 
 
 def warm_up(client, graph_path, backend="numba", config=None) -> dict:
@@ -167,20 +207,23 @@ def dodge_batch(client, graph_path, states, attacks, chunk_size=1000, backend="n
     ----------
     client : distributed.Client -- connected to the cluster
     graph_path : str -- graph file (``MotionGraph.save``) readable by every worker
-    states : sequence of State (n); attacks : sequence of Attack / (K, 5) arrays, or an
-        AttackBatch (n)
+    states : sequence of State (n), or their arrays (dict ``edge, time, transform``, as
+        :func:`dodge.score.states_arrays` gives them)
+    attacks : sequence of Attack / (K, 5) arrays, or an AttackBatch (n)
     chunk_size : int -- queries per task
     backend : str -- region-kernel back end on the workers; config : SearchConfig
 
+    The chunks travel as arrays (states' edge/time/transform, the attacks' spheres and
+    counts) and come back as packed results, joined with :meth:`BatchResult.concat`.
     See also :meth:`dodge.Engine.dodge_batch` (one machine) and
     :func:`dodge.score.score` (resumable, writes files).
     """
+    from .score import ArrayQueries
     if int(chunk_size) < 1:
         raise ValueError(f"dodge_batch: chunk_size must be >= 1, got {chunk_size}")
     sa, ab = _inputs(states, attacks)
     n = len(ab)
     chunks = [(a, min(a + int(chunk_size), n)) for a in range(0, n, int(chunk_size))]
-    from .score import states_from_arrays
     runner = ClusterRunner(client, graph_path, backend, config, exhaustive)
-    done = dict(runner.run_chunks(states_from_arrays(**sa), ab, chunks))
-    return merge([done[i] for i in range(len(chunks))])
+    done = {i: r for i, r, _ in runner.run_queries(ArrayQueries(sa, ab), chunks)}
+    return BatchResult.concat([done[i] for i in range(len(chunks))])

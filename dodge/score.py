@@ -33,9 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._atomic import atomic_write
-from .distributed import PACKED_KEYS, merge, pack, unpack
-from .search.batch import KINDS, REASONS, SOURCES, BatchResult
+from ._atomic import atomic_open, atomic_write
+from .search.results import KINDS, PACKED_KEYS, REASONS, SOURCES, BatchResult, pack, unpack
 
 RESULTS_FORMAT = "dodge-results/1"
 STATES_FORMAT = "dodge-states/1"
@@ -165,12 +164,17 @@ def load_results(path):
     return unpack(d), {k: v for k, v in d.items() if k not in PACKED_KEYS}
 
 
-def write_csv(path, result: BatchResult, columns: dict | None = None) -> None:
-    """One line per query: ``columns`` (name → (n,) array) first, then the result scalars."""
-    import csv
-    cols = dict(columns or {})
+def _csv_header(col_names) -> list:
+    return list(col_names) + ["found", "kind", "reason", "source", "p", "Va", "Vd", "Vt", "V",
+                              "min_distance", "t_align", "t_dodge", "dodge_edge", "candidates",
+                              "grid_candidates", "after_timing", "after_pruning", "evaluated",
+                              "safe", "path"]
+
+
+def _csv_rows(result: BatchResult, columns: dict):
+    """The CSV lines of ``result`` (``columns`` first), as lists of values."""
+    cols = dict(columns)
     n = result.n
-    path_str = [" ".join(map(str, result.path(i).tolist())) for i in range(n)]
     cols.update(found=result.found.astype(int), kind=[KINDS[k] or "none" for k in result.kind],
                 reason=[REASONS[int(c)] for c in result.reason],
                 source=[SOURCES[s] for s in result.source])
@@ -180,18 +184,260 @@ def write_csv(path, result: BatchResult, columns: dict | None = None) -> None:
     for k in ("dodge_edge", "candidates", "grid_candidates", "after_timing", "after_pruning",
               "evaluated", "safe"):
         cols[k] = getattr(result, k)
-    cols["path"] = path_str
+    po, pe = result.path_offsets, result.path_edges
+    cols["path"] = [" ".join(map(str, pe[po[i]:po[i + 1]].tolist())) for i in range(n)]
+    for row in zip(*cols.values()):
+        yield [v.item() if isinstance(v, np.generic) else v for v in row]
 
-    def write(tmp):
-        with open(tmp, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(list(cols))
-            for row in zip(*cols.values()):
-                w.writerow([v.item() if isinstance(v, np.generic) else v for v in row])
-    atomic_write(path, write)
+
+def write_csv(path, result: BatchResult, columns: dict | None = None) -> None:
+    """One line per query: ``columns`` (name → (n,) array) first, then the result scalars."""
+    import csv
+    cols = dict(columns or {})
+    with atomic_open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(_csv_header(cols))
+        w.writerows(_csv_rows(result, cols))
+
+
+def _summary(found, kind, source, acc=None) -> dict:
+    """:meth:`BatchResult.summary` of the rows given, added to ``acc`` (the rows so far)."""
+    acc = dict(queries=0, found=0, dodges=0, evasions=0, grid=0, full=0, reactive=0) \
+        if acc is None else acc
+    acc["queries"] += len(found)
+    acc["found"] += int(np.count_nonzero(found))
+    acc["dodges"] += int(np.count_nonzero(kind == 1))
+    acc["evasions"] += int(np.count_nonzero(kind == 2))
+    for name, code in (("grid", 0), ("full", 1), ("reactive", 3)):
+        acc[name] += int(np.count_nonzero(source == code))
+    acc["share_found"] = acc["found"] / max(acc["queries"], 1)
+    return acc
+
+
+def _read_npz(path, keys=None) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in (z.files if keys is None else keys) if k != "format"}
+
+
+def _write_npy(f, shape, dtype) -> None:
+    np.lib.format.write_array_header_1_0(f, dict(descr=np.lib.format.dtype_to_descr(dtype),
+                                                 fortran_order=False, shape=tuple(shape)))
+
+
+def _stream_outputs(parts, npz: Path, csv_path: Path, col_names, tmp_dir: Path, extra: dict):
+    """Write ``OUT.csv`` and ``OUT.npz`` from ``parts`` (packed chunk dicts with their
+    ``state_*`` and ``col_*`` arrays, in query order) holding one chunk at a time: each
+    array streams to a raw file in ``tmp_dir``, then into the ``.npz`` (both atomic).
+    Returns the summary."""
+    import csv
+    import shutil
+    import zipfile
+    raws = {}                                 # key -> [file, dtype, trailing shape, rows]
+    acc = None
+    bases = dict(rows=0, path=0, seg=0)
+    try:
+        with atomic_open(csv_path, "w", newline="") as fcsv:
+            w = csv.writer(fcsv)
+            w.writerow(_csv_header(col_names))
+            for j, d in enumerate(parts):
+                r = unpack(d)
+                w.writerows(_csv_rows(r, {k: d["col_" + k] for k in col_names}))
+                acc = _summary(r.found, r.kind, r.source, acc)
+                d = dict(d)
+                first = 0 if j == 0 else 1
+                pn, sn = int(d["path_offsets"][-1]), int(d["seg_offsets"][-1])
+                d["path_offsets"] = d["path_offsets"][first:].astype(np.int64) + bases["path"]
+                d["seg_offsets"] = d["seg_offsets"][first:].astype(np.int64) + bases["seg"]
+                d["seg_rows"] = d["seg_rows"].astype(np.int64) + bases["rows"]
+                bases["rows"] += r.n
+                bases["path"] += pn
+                bases["seg"] += sn
+                for k, v in d.items():
+                    v = np.asarray(v)
+                    if k not in raws:
+                        dt = dict(path_offsets=np.int32, seg_rows=np.int32,
+                                  seg_offsets=np.int64).get(k, v.dtype)
+                        raws[k] = [open(tmp_dir / f"merge-{k}.raw", "wb"), np.dtype(dt),
+                                   v.shape[1:], 0]
+                    rec = raws[k]
+                    v = np.ascontiguousarray(v, rec[1])
+                    if v.shape[1:] != rec[2]:
+                        raise ValueError(f"score: chunk {j}: field {k!r} has shape {v.shape}, "
+                                         f"the earlier chunks {rec[2]} per row")
+                    rec[0].write(v.data if v.size else b"")
+                    rec[3] += v.shape[0]
+            for rec in raws.values():
+                rec[0].close()
+
+            def write(tmp):
+                with zipfile.ZipFile(tmp, "w", allowZip64=True) as zf:
+                    for k, v in dict(format=np.array(RESULTS_FORMAT), **extra).items():
+                        with zf.open(k + ".npy", "w", force_zip64=True) as f:
+                            np.lib.format.write_array(f, np.asarray(v), allow_pickle=False)
+                    for k, (fh, dt, tail, m) in raws.items():
+                        with zf.open(k + ".npy", "w", force_zip64=True) as f, \
+                                open(fh.name, "rb") as src:
+                            _write_npy(f, (m,) + tuple(tail), dt)
+                            shutil.copyfileobj(src, f, 1 << 22)
+            atomic_write(npz, write)
+    finally:
+        for rec in raws.values():
+            rec[0].close()
+            Path(rec[0].name).unlink(missing_ok=True)
+    return acc
 
 
 # --------------------------------------------------------------------------- the run
+class ArrayQueries:
+    """Queries given whole: state arrays, an :class:`AttackBatch` and ``columns`` (name →
+    (n,) array), cut into chunks by :meth:`chunk` (see :class:`RandomQueries`)."""
+
+    def __init__(self, states, attacks, columns=None):
+        from .attacks import AttackBatch
+        self.attacks = (attacks if isinstance(attacks, AttackBatch)
+                        else AttackBatch.from_attacks(attacks))
+        self.states = states if isinstance(states, dict) else states_arrays(list(states))
+        self.n = len(self.attacks)
+        if len(self.states["edge"]) != self.n:
+            raise ValueError(f"score: {len(self.states['edge'])} states but {self.n} attacks")
+        self.columns = {k: np.asarray(v) for k, v in (columns or {}).items()}
+        for k, v in self.columns.items():
+            if v.shape != (self.n,):
+                raise ValueError(f"score: columns[{k!r}] has shape {v.shape}, "
+                                 f"expected ({self.n},)")
+
+    def __len__(self) -> int:
+        return self.n
+
+    def column_names(self) -> list:
+        return list(self.columns)
+
+    def chunk(self, a: int, b: int):
+        """``(state arrays, AttackBatch, columns)`` of queries ``a:b``."""
+        from .attacks import AttackBatch
+        sa = {k: v[a:b] for k, v in self.states.items()}
+        ab = AttackBatch(self.attacks.spheres[a:b], self.attacks.counts[a:b])
+        return sa, ab, {k: v[a:b] for k, v in self.columns.items()}
+
+    def fingerprint(self) -> dict:
+        sa = self.states
+        return dict(states=_sha(np.concatenate([sa["edge"].astype(np.float64), sa["time"],
+                                                sa["transform"].ravel()])),
+                    attacks=_sha(self.attacks.spheres) + _sha(self.attacks.counts))
+
+
+class RandomQueries:
+    """``dodge score --random N`` as a recipe: seeded balls at idle states, made block by block.
+
+    Block ``k`` (queries ``k * BLOCK`` to ``(k + 1) * BLOCK``) draws from a generator
+    seeded with ``(seed, k)`` alone, so any chunk size gives the same queries and a
+    chunk is made only when it is scored (memory does not grow with ``n``).  Each
+    query, like :func:`dodge.demo.random_queries` (which this does not change): the
+    character idling on a random edge without an action at a random frame, edge frame
+    at the world origin, a ball from ``distance`` m at 1–2 m height, ``speed`` m/s,
+    aimed at the head or the chest.
+    """
+
+    BLOCK = 1000
+    FORMAT = "dodge-random-queries/1"
+
+    def __init__(self, graph, n: int, seed: int = 0, distance=(3.0, 5.0), speed=(6.0, 12.0),
+                 radius: float = 0.1):
+        if int(n) < 1:
+            raise ValueError(f"--random must be >= 1, got {n}")
+        self.graph = graph
+        self.n = int(n)
+        self.recipe = dict(format=self.FORMAT, n=self.n, seed=int(seed), block=self.BLOCK,
+                           distance=[float(x) for x in distance],
+                           speed=[float(x) for x in speed], radius=float(radius))
+        self._aim = None
+        self._last = (None, None)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def column_names(self) -> list:
+        return ["query"]
+
+    def _targets(self):
+        if self._aim is None:
+            g = self.graph
+            a = g.arrays
+            sk = g.skeleton
+            head = next(j for j, nm in enumerate(sk.names) if "head" in nm.lower())
+            chest = next((j for j, nm in enumerate(sk.names)
+                          if nm.lower() in ("spine1", "chest2", "chest", "upperback", "thorax")),
+                         0)
+            pos = g.local_positions()
+            calm = np.nonzero((a["edge_dodge"] < 0) & (a["edge_attack"] < 0))[0]
+            if not calm.size:
+                raise ValueError("--random: the graph has no edge without an action")
+            self._aim = (calm, np.ascontiguousarray(pos[:, head]),
+                         np.ascontiguousarray(pos[:, chest]))
+        return self._aim
+
+    def block(self, k: int):
+        """``(state arrays, AttackBatch)`` of block ``k``."""
+        from .attacks import AttackBatch, random_balls
+        if self._last[0] == k:
+            return self._last[1]
+        calm, head, chest = self._targets()
+        a = self.graph.arrays
+        r = self.recipe
+        lo = k * self.BLOCK
+        m = min(self.BLOCK, self.n - lo)
+        ss = np.random.SeedSequence([r["seed"], k])
+        rng = np.random.default_rng(ss)
+        e = calm[rng.integers(calm.size, size=m)]
+        fo = a["frame_offsets"]
+        f = np.floor(rng.random(m) * (fo[e + 1] - fo[e])).astype(np.int64)
+        row = fo[e] + f
+        targets = np.where((rng.random(m) < 0.5)[:, None], head[row], chest[row])
+        balls = random_balls(m, seed=int(ss.spawn(1)[0].generate_state(1)[0]),
+                             targets=targets, distance=tuple(r["distance"]),
+                             speed=tuple(r["speed"]), radius=r["radius"])
+        sa = dict(edge=e.astype(np.int32), time=f.astype(np.float64) / self.graph.fps,
+                  transform=np.zeros((m, 3)))
+        out = (sa, AttackBatch.from_attacks(balls))
+        self._last = (k, out)
+        return out
+
+    def chunk(self, a: int, b: int):
+        """``(state arrays, AttackBatch, columns)`` of queries ``a:b`` (made now)."""
+        from .attacks import AttackBatch
+        B = self.BLOCK
+        parts = []
+        for k in range(a // B, (b - 1) // B + 1):
+            sa, ab = self.block(k)
+            lo, hi = max(a - k * B, 0), min(b - k * B, len(ab))
+            parts.append(({kk: v[lo:hi] for kk, v in sa.items()}, ab.spheres[lo:hi],
+                          ab.counts[lo:hi]))
+        sa = {kk: np.concatenate([p[0][kk] for p in parts]) for kk in ("edge", "time",
+                                                                      "transform")}
+        K = max(p[1].shape[1] for p in parts)
+        sph = np.zeros((b - a, K, 5), np.float32)
+        i = 0
+        for p in parts:
+            sph[i:i + len(p[1]), :p[1].shape[1]] = p[1]
+            i += len(p[1])
+        return sa, AttackBatch(sph, np.concatenate([p[2] for p in parts])), dict(
+            query=np.arange(a, b))
+
+    def fingerprint(self) -> dict:
+        key = json.dumps(self.recipe, sort_keys=True)
+        return dict(states=key, attacks=key)
+
+
+def as_queries(states, attacks=None, columns=None):
+    """``states`` if it is already a query source (:class:`ArrayQueries`,
+    :class:`RandomQueries`), else :class:`ArrayQueries` of ``states, attacks, columns``."""
+    if hasattr(states, "chunk") and hasattr(states, "fingerprint"):
+        if attacks is not None or columns:
+            raise ValueError("score: a query source carries its own attacks and columns")
+        return states
+    return ArrayQueries(states, attacks, columns)
+
+
 class LocalRunner:
     """Runs chunks with an :class:`~dodge.Engine` in this process (see :class:`ClusterRunner`)."""
 
@@ -203,11 +449,17 @@ class LocalRunner:
 
     def run_chunks(self, states, attacks, chunks):
         """Yield ``(i, BatchResult)`` for each ``chunks[i] = (start, stop)``, in order."""
-        from .attacks import AttackBatch
+        for i, r, _ in self.run_queries(as_queries(states, attacks), chunks):
+            yield i, r
+
+    def run_queries(self, queries, chunks):
+        """Yield ``(i, BatchResult, (state arrays, columns))`` for each ``chunks[i]``, in
+        order; each chunk's queries are made just before it runs."""
         for i, (a, b) in enumerate(chunks):
-            yield i, self.engine.dodge_batch(states[a:b], AttackBatch(attacks.spheres[a:b],
-                                                                      attacks.counts[a:b]),
-                                             exhaustive=self.exhaustive)
+            sa, ab, cols = queries.chunk(a, b)
+            r = self.engine.dodge_batch(states_from_arrays(**sa), ab,
+                                        exhaustive=self.exhaustive)
+            yield i, r, (sa, cols)
 
 
 def output_paths(out) -> tuple:
@@ -250,7 +502,9 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
     Parameters
     ----------
     runner : Engine, :class:`LocalRunner` or :class:`dodge.distributed.ClusterRunner`
-    states : sequence of State (n); attacks : AttackBatch or sequence of Attack (n)
+    states : sequence of State (n), or a query source (:class:`RandomQueries`,
+        :class:`ArrayQueries`; then ``attacks`` is None)
+    attacks : AttackBatch or sequence of Attack (n)
     out : path prefix; the chunk folder is ``OUT.chunks/`` (removed after the
         merge unless ``keep_chunks``)
     chunk_size : queries per chunk (each chunk is one ``dodge_batch`` call and one file)
@@ -259,37 +513,50 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
     graph : the MotionGraph (for the manifest; default the runner engine's, else
         the runner's graph file)
     stats : dict or None, filled as the run goes: ``n``, ``resumed`` (queries
-        found finished), ``computed`` (queries computed by this call)
+        found finished), ``computed`` (queries computed by this call), ``summary``
 
     A rerun with the same inputs skips the chunks already written and
     returns a result equal to an uninterrupted run; a chunk folder made with
-    other inputs is an error (``restart`` discards it).
+    other inputs is an error (``restart`` discards it).  The chunks are made,
+    scored and written one at a time, and the outputs are written from the chunk
+    files, so memory does not grow with ``n``, except for the result this
+    returns (read back from ``OUT.npz``; :func:`run_score` does without it).
     """
-    import shutil
+    stats = {} if stats is None else stats
+    npz = score_to_files(runner, as_queries(states, attacks, columns), out, chunk_size,
+                         progress=progress, restart=restart, keep_chunks=keep_chunks,
+                         graph=graph, stats=stats)
+    return load_results(npz)[0]
 
-    from .attacks import AttackBatch
+
+def _chunk_ok(path, n) -> bool:
+    """Whether ``path`` is a readable chunk of ``n`` results."""
+    import zipfile
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return (str(z["format"]) == RESULTS_FORMAT and PACKED_KEYS <= set(z.files)
+                    and z["found"].shape == (n,))
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        return False
+
+
+def score_to_files(runner, queries, out, chunk_size: int = 1000, progress: bool = True,
+                   restart: bool = False, keep_chunks: bool = False, graph=None,
+                   stats: dict | None = None) -> Path:
+    """:func:`score` of a query source without holding the results: returns ``OUT.npz``'s
+    path and puts the summary (:meth:`BatchResult.summary`) in ``stats["summary"]``."""
+    import shutil
     if hasattr(runner, "dodge_batch"):
         runner = LocalRunner(runner)
     if graph is None:
         eng = getattr(runner, "engine", None)
         graph = eng.graph if eng is not None else runner.graph_path
-    ab = attacks if isinstance(attacks, AttackBatch) else AttackBatch.from_attacks(attacks)
-    states = list(states)
-    n = len(ab)
-    if len(states) != n:
-        raise ValueError(f"score: {len(states)} states but {n} attacks")
+    n = len(queries)
     if int(chunk_size) < 1:
         raise ValueError(f"score: chunk_size must be >= 1, got {chunk_size}")
     cs = int(chunk_size)
-    cols = {k: np.asarray(v) for k, v in (columns or {}).items()}
-    for k, v in cols.items():
-        if v.shape != (n,):
-            raise ValueError(f"score: columns[{k!r}] has shape {v.shape}, expected ({n},)")
-    sa = states_arrays(states)
     manifest = dict(format="dodge-score/1", n=n, chunk_size=cs, graph=graph_fingerprint(graph),
-                    states=_sha(np.concatenate([sa["edge"].astype(np.float64), sa["time"],
-                                                sa["transform"].ravel()])),
-                    attacks=_sha(ab.spheres) + _sha(ab.counts), config=repr(runner.config),
+                    **queries.fingerprint(), config=repr(runner.config),
                     backend=runner.backend_name, exhaustive=bool(runner.exhaustive))
     npz, csv_path, cdir = output_paths(out)
     mtext = json.dumps(manifest, sort_keys=True)
@@ -297,13 +564,16 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
     stats.update(n=n, resumed=0, computed=0)
     if npz.is_file() and not restart:
         try:
-            res, old_extra = load_results(npz)
-            if str(old_extra.get("manifest")) == mtext:
+            d = _read_npz(npz, ["manifest", "found", "kind", "source"])
+            if str(d["manifest"]) == mtext:
                 if not csv_path.is_file():
-                    write_csv(csv_path, res, cols)
+                    res, old_extra = load_results(npz)
+                    write_csv(csv_path, res, {k[4:]: v for k, v in old_extra.items()
+                                              if k.startswith("col_")})
                 stats["resumed"] = n
-                return res
-        except ValueError:
+                stats["summary"] = _summary(d["found"], d["kind"], d["source"])
+                return npz
+        except (OSError, KeyError, ValueError, EOFError):
             pass
     if restart and cdir.exists():
         for f in list(cdir.glob("chunk-*.npz")) + [cdir / "manifest.json"]:
@@ -319,37 +589,34 @@ def score(runner, states, attacks, out, chunk_size: int = 1000, progress: bool =
         cdir.mkdir(parents=True, exist_ok=True)
         atomic_write(mfile, lambda tmp: Path(tmp).write_text(mtext))
     chunks = [(a, min(a + cs, n)) for a in range(0, n, cs)]
-    parts = {}
-    for i, (a, b) in enumerate(chunks):
-        f = cdir / f"chunk-{i:06d}.npz"
-        if f.is_file():
-            try:
-                r, _ = load_results(f)
-                if r.n == b - a:
-                    parts[i] = r
-            except ValueError:
-                pass                 # unreadable: computed again
-    todo = [i for i in range(len(chunks)) if i not in parts]
-    stats["resumed"] = sum(chunks[i][1] - chunks[i][0] for i in parts)
+    files = [cdir / f"chunk-{i:06d}.npz" for i in range(len(chunks))]
+    todo = [i for i, (a, b) in enumerate(chunks) if not _chunk_ok(files[i], b - a)]
+    stats["resumed"] = n - sum(chunks[i][1] - chunks[i][0] for i in todo)
     bar = _Progress(n, stats["resumed"], progress)
     try:
-        for j, r in runner.run_chunks(states, ab, [chunks[i] for i in todo]):
+        for j, r, (sa, cols) in runner.run_queries(queries, [chunks[i] for i in todo]):
             i = todo[j]
-            save_results(cdir / f"chunk-{i:06d}.npz", r)
-            parts[i] = r
+            save_results(files[i], r, **{"state_" + k: v for k, v in sa.items()},
+                         **{"col_" + k: v for k, v in cols.items()})
             stats["computed"] += r.n
             bar.update(r.n)
     finally:
         bar.close()
-    result = merge([parts[i] for i in range(len(chunks))])
-    more = {"col_" + k: v for k, v in cols.items()}
-    more.update(state_edge=sa["edge"], state_time=sa["time"], state_transform=sa["transform"],
-                manifest=np.array(mtext))
-    save_results(npz, result, **more)
-    write_csv(csv_path, result, cols)
+    names = queries.column_names()
+
+    def parts():
+        for (a, b), f in zip(chunks, files):
+            d = _read_npz(f)
+            if any("col_" + k not in d for k in names) or "state_edge" not in d:
+                sa, _, cols = queries.chunk(a, b)          # a chunk of an older version
+                d.update({"state_" + k: v for k, v in sa.items()})
+                d.update({"col_" + k: v for k, v in cols.items()})
+            yield d
+    stats["summary"] = _stream_outputs(parts(), npz, csv_path, names, cdir,
+                                       dict(manifest=np.array(mtext)))
     if not keep_chunks:
         shutil.rmtree(cdir, ignore_errors=True)
-    return result
+    return npz
 
 
 # --------------------------------------------------------------------------- command line
@@ -446,43 +713,55 @@ def _query_key(args, graph) -> str:
     return json.dumps(d, sort_keys=True, default=list)
 
 
-def _save_queries(path, key, states, attacks, cols) -> None:
-    sa = states_arrays(states)
+def _save_queries(path, key, queries) -> None:
+    """The queries of a run for its resume: a :class:`RandomQueries` recipe (a few numbers,
+    not the balls), or the arrays of :class:`ArrayQueries`."""
+    if isinstance(queries, RandomQueries):
+        atomic_write(path, lambda tmp: np.savez(
+            tmp, format=np.array(QUERIES_FORMAT), key=np.array(key),
+            recipe=np.array(json.dumps(queries.recipe, sort_keys=True))))
+        return
     atomic_write(path, lambda tmp: np.savez(
-        tmp, format=np.array(QUERIES_FORMAT), key=np.array(key), spheres=attacks.spheres,
-        counts=attacks.counts, **{"state_" + k: v for k, v in sa.items()},
-        **{"col_" + k: np.asarray(v) for k, v in cols.items()}))
+        tmp, format=np.array(QUERIES_FORMAT), key=np.array(key),
+        spheres=queries.attacks.spheres, counts=queries.attacks.counts,
+        **{"state_" + k: v for k, v in queries.states.items()},
+        **{"col_" + k: v for k, v in queries.columns.items()}))
 
 
-def _load_queries(path, key):
-    """``(states, AttackBatch, columns)`` saved by an earlier run with ``key``, else None."""
+def _load_queries(path, key, graph=None):
+    """The query source saved by an earlier run with ``key``, else None."""
     from .attacks import AttackBatch
     try:
         with np.load(path, allow_pickle=False) as z:
             if str(z["format"]) != QUERIES_FORMAT or str(z["key"]) != key:
                 return None
-            states = states_from_arrays(z["state_edge"], z["state_time"], z["state_transform"])
+            if "recipe" in z.files:
+                r = json.loads(str(z["recipe"]))
+                if r.get("format") != RandomQueries.FORMAT or r.get("block") != RandomQueries.BLOCK:
+                    return None
+                return RandomQueries(graph, r["n"], r["seed"], r["distance"], r["speed"],
+                                     r["radius"])
+            sa = dict(edge=z["state_edge"], time=z["state_time"],
+                      transform=z["state_transform"])
             cols = {k[4:]: z[k] for k in z.files if k.startswith("col_")}
-            return states, AttackBatch(z["spheres"], z["counts"]), cols
+            return ArrayQueries(sa, AttackBatch(z["spheres"], z["counts"]), cols)
     except (OSError, KeyError, ValueError, EOFError):
         return None
 
 
 def _make_queries(args, graph):
+    """The query source of a ``dodge score`` run: :class:`RandomQueries` for ``--random``
+    (made chunk by chunk as they are scored), else :class:`ArrayQueries`."""
     from .attacks import AttackBatch, Sweep, is_sweep_file
     if args.random is not None:
-        from .demo import random_queries
-        if args.random < 1:
-            raise ValueError(f"--random must be >= 1, got {args.random}")
-        states, balls = random_queries(graph, args.random, args.seed, distance=tuple(args.distance),
-                                       speed=tuple(args.speed), radius=args.radius)
-        return states, AttackBatch.from_attacks(balls), dict(query=np.arange(args.random))
+        return RandomQueries(graph, args.random, args.seed, distance=tuple(args.distance),
+                             speed=tuple(args.speed), radius=args.radius)
     if args.sweep:
         att = sweep_from_args(args)
     else:
         att = (Sweep.load(args.attacks) if is_sweep_file(args.attacks)
                else AttackBatch.load(args.attacks))
-    return cross_queries(graph, att, args)
+    return ArrayQueries(*cross_queries(graph, att, args))
 
 
 def _resume_command(args) -> str:
@@ -510,21 +789,20 @@ def run_score(args) -> int:
         if args.restart and cdir.exists():
             shutil.rmtree(cdir)
         qfile = cdir / "queries.npz"
-        q = _load_queries(qfile, key) if qfile.is_file() else None
+        q = _load_queries(qfile, key, graph) if qfile.is_file() else None
         if q is None:
             q = _make_queries(args, graph)
             cdir.mkdir(parents=True, exist_ok=True)
-            _save_queries(qfile, key, *q)
+            _save_queries(qfile, key, q)
         else:
             print(f"reusing the queries of the interrupted run ({qfile})")
-        states, attacks, cols = q
         stage = "scoring"
         runner = make_runner(args, graph)
         t0 = time.perf_counter()
         try:
-            res = score(runner, states, attacks, args.out, chunk_size=args.chunk_size,
-                        progress=not args.no_progress, columns=cols, restart=args.restart,
-                        keep_chunks=args.keep_chunks, graph=graph, stats=stats)
+            score_to_files(runner, q, args.out, chunk_size=args.chunk_size,
+                           progress=not args.no_progress, restart=args.restart,
+                           keep_chunks=args.keep_chunks, graph=graph, stats=stats)
         finally:
             close = getattr(runner, "close", None)
             if close is not None:
@@ -542,7 +820,7 @@ def run_score(args) -> int:
         args.result = dict(interrupted=True, done=done, resume=_resume_command(args))
         return 130
     dt = time.perf_counter() - t0
-    s = res.summary()
+    s = stats["summary"]
     comp = stats.get("computed", 0)
     rate = (f"{comp / max(dt, 1e-9):,.0f} queries/s" if comp else "nothing left to compute")
     print(f"{s['queries']} queries: safe {s['found']} ({100 * s['share_found']:.1f}%), dodges "

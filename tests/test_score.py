@@ -339,3 +339,46 @@ def test_interrupt_seen_through_a_long_chain_of_system_errors():
     a.__cause__, b.__cause__ = b, a
     assert not _is_interrupt(a)
     assert not _is_interrupt(SystemError("plain"))
+
+
+def test_random_queries_do_not_depend_on_the_chunks(boxing_graph):
+    """``--random N`` is a recipe made block by block: any cut into chunks gives the same
+    queries, and ``dodge.demo.random_queries`` draws the same kind of query."""
+    from dodge.score import RandomQueries
+    B = RandomQueries.BLOCK
+    q = RandomQueries(boxing_graph, B + 37, seed=5)
+    whole = q.chunk(0, B + 37)
+    cuts = [(0, 3), (3, B - 1), (B - 1, B + 2), (B + 2, B + 37)]
+    parts = [RandomQueries(boxing_graph, B + 37, seed=5).chunk(a, b) for a, b in cuts]
+    for k in ("edge", "time", "transform"):
+        np.testing.assert_array_equal(np.concatenate([p[0][k] for p in parts]), whole[0][k])
+    got = np.concatenate([p[1].counts for p in parts])
+    np.testing.assert_array_equal(got, whole[1].counts)
+    i = 0
+    for p in parts:
+        for j in range(len(p[1])):
+            np.testing.assert_array_equal(p[1][j].spheres, whole[1][i].spheres)
+            i += 1
+    np.testing.assert_array_equal(np.concatenate([p[2]["query"] for p in parts]),
+                                  np.arange(B + 37))
+    a = boxing_graph.arrays
+    e = whole[0]["edge"]
+    assert ((a["edge_dodge"][e] < 0) & (a["edge_attack"][e] < 0)).all()
+    other = RandomQueries(boxing_graph, B + 37, seed=6).chunk(0, 10)
+    assert not np.array_equal(other[1].spheres, whole[1].spheres[:10])
+
+
+def test_random_resume_file_is_a_recipe_and_chunk_size_does_not_matter(graph_file, tmp_path):
+    base = ["--random", "12", "--graph", str(graph_file), "--backend", "numba", "--no-progress"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(base + ["--chunk-size", "5", "--out", str(a), "--keep-chunks"]) == 0
+    assert main(base + ["--chunk-size", "7", "--out", str(b)]) == 0
+    with np.load(output_paths(a)[2] / "queries.npz") as z:
+        assert "recipe" in z.files and "spheres" not in z.files
+    ra, ea = load_results(output_paths(a)[0])
+    rb, eb = load_results(output_paths(b)[0])
+    assert results_equal(ra, rb)
+    for k in ("state_edge", "state_time", "state_transform", "col_query"):
+        np.testing.assert_array_equal(ea[k], eb[k])
+    text_a = output_paths(a)[1].read_text()
+    assert text_a == output_paths(b)[1].read_text() and len(text_a.splitlines()) == 13
