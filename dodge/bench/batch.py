@@ -14,7 +14,9 @@ the paper's grid settings (every path only when the grid has none).  Then the
 throughput of
 :func:`dodge.distributed.dodge_batch` on a ``LocalCluster`` with 1 and 2
 worker processes (one thread each), cluster start and worker warm-up
-excluded, and a check that its result equals the local one.  ``--profile``
+excluded, and a check that its result equals the local one, on the same
+``--cluster-n`` attacks (default 100,000) as a local run, with a line that
+compares the 2-worker cluster with it.  ``--profile``
 adds the stage times of one 1,000-query batch and a cProfile of it.
 Issue 6's goal: 10,000 attacks/s with the grid on a 2-core machine and at
 least 20× the loop.
@@ -90,6 +92,9 @@ def _profile(engine, states, attacks, n):
 
 
 def _cluster(path, states, attacks, workers, n, chunk, backend, local):
+    """Throughput of :func:`dodge.distributed.dodge_batch` on LocalClusters of ``workers``
+    processes for the ``n`` queries ``states`` (arrays) and ``attacks`` (an AttackBatch);
+    rows ``(workers, attacks/s, equals local)``."""
     from dask.distributed import Client, LocalCluster
 
     from ..distributed import dodge_batch, results_equal, warm_up
@@ -99,8 +104,7 @@ def _cluster(path, states, attacks, workers, n, chunk, backend, local):
                           dashboard_address=None) as cl, Client(cl) as client:
             warm_up(client, path, backend)
             t0 = time.perf_counter()
-            r = dodge_batch(client, path, states[:n], attacks[:n], chunk_size=chunk,
-                            backend=backend)
+            r = dodge_batch(client, path, states, attacks, chunk_size=chunk, backend=backend)
             dt = time.perf_counter() - t0
             same = results_equal(r, local)
             rows.append((w, n / dt, same))
@@ -129,7 +133,9 @@ def main(argv=None) -> int:
                     help="queries that the numpy sizes and loop run over (default 200)")
     ap.add_argument("--workers", type=int, nargs="*", default=[1, 2],
                     help="LocalCluster sizes (none: skip)")
-    ap.add_argument("--cluster-n", type=int, default=4000, help="attacks per cluster run")
+    ap.add_argument("--cluster-n", type=int, default=100000,
+                    help="attacks of the local and the cluster runs (default 100000; "
+                         "e.g. 4000 for a quick check)")
     ap.add_argument("--chunk-size", type=int, default=500, help="queries per cluster task")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--profile", action="store_true", help="stage times and cProfile of 1,000")
@@ -186,9 +192,15 @@ def main(argv=None) -> int:
         be = "numba" if "numba" in backends else backends[0]
         n = args.cluster_n
         eng = Engine(g, backend=be)
+        from ..attacks import AttackBatch
+        from ..score import states_arrays
+        # the cluster runs get the queries as arrays (states as edge/time/transform,
+        # attacks as spheres + counts), as they travel
+        sa, ab = states_arrays(states[:n]), AttackBatch.from_attacks(balls[:n])
         t0 = time.perf_counter()
-        local = eng.dodge_batch(states[:n], balls[:n])
-        print(f"\nlocal, one process, {be}: {n / (time.perf_counter() - t0):,.0f} attacks/s")
+        local = eng.dodge_batch(states[:n], ab)
+        local_rate = n / (time.perf_counter() - t0)
+        print(f"\nlocal, one process, {be}: {n} attacks at {local_rate:,.0f} attacks/s")
         tmp = None
         if path is None:
             fd, tmp = tempfile.mkstemp(suffix=".dodge")
@@ -196,7 +208,11 @@ def main(argv=None) -> int:
             g.save(tmp)
             path = tmp
         try:
-            _cluster(path, states, balls, args.workers, n, args.chunk_size, be, local)
+            rows = _cluster(path, sa, ab, args.workers, n, args.chunk_size, be, local)
+            w, rate, same = max(rows, key=lambda r: (r[0] == 2, r[0]))
+            print(f"LocalCluster {w} workers vs local, the same {n:,d} attacks: "
+                  f"{rate:,.0f} vs {local_rate:,.0f} attacks/s = {rate / local_rate:.2f}x "
+                  f"(equal results: {same})", flush=True)
         finally:
             if tmp:
                 os.unlink(tmp)
