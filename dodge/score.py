@@ -17,10 +17,16 @@ array (chosen paths and their timelines as CSR, so :meth:`Engine.result` and
 attack and state each query used, and the sweep parameters when the attacks
 are a :class:`~dodge.attacks.Sweep`.
 
+Memory does not grow with the number of queries: ``--random N`` is a recipe
+(:class:`RandomQueries`, made block by block, the same for any chunk size),
+each chunk's queries are made when it is scored, each chunk file keeps its
+states and columns, and ``OUT.npz`` / ``OUT.csv`` are written from the chunk
+files one chunk at a time.
+
 Ctrl-C anywhere in ``dodge score`` keeps what is done: the finished chunks
-and the generated queries (``OUT.chunks/queries.npz``, so a resume neither
-regenerates the attacks nor the states), prints one line with the command
-that resumes, and exits 130.  The rate printed at the end counts only the
+and the queries (``OUT.chunks/queries.npz``: the recipe of ``--random``, the
+arrays of a sweep or an attack file, so a resume neither redraws nor reloads
+them), prints one line with the command that resumes, and exits 130.  The rate printed at the end counts only the
 queries computed in this run.
 """
 from __future__ import annotations
