@@ -34,13 +34,10 @@ def inv_placement(pl: np.ndarray) -> np.ndarray:
 
 
 def query_arrays(qs, qidx):
-    """Per-path copies of the per-query anchors (lead, edge, frame, placement, target)."""
-    lead = np.array([q["lead"] for q in qs])[qidx]
-    edge = np.array([q["edge"] for q in qs], np.int32)[qidx]
-    f0 = np.array([q["f0"] for q in qs])[qidx]
-    place = np.array([q["cur_place"] for q in qs]).reshape(-1, 4)[qidx]
-    target = np.array([q["t_align"] for q in qs])[qidx]
-    return lead, edge, f0, place, target
+    """Per-path copies of the per-query anchors (lead, edge, frame, placement, target)
+    of :class:`~dodge.search.prepare.Queries` ``qs``."""
+    return (qs.lead[qidx], qs.edge[qidx].astype(np.int32), qs.f0[qidx], qs.cur_place[qidx],
+            qs.t_align[qidx])
 
 
 def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, out: BatchResult,
@@ -55,8 +52,8 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     a = engine.graph.arrays
     nq = len(qs)
     out.candidates[rows] = np.bincount(qidx, minlength=nq)
-    out.t_align[rows] = [q["t_align"] for q in qs]
-    out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
+    out.t_align[rows] = qs.t_align
+    out.w_node[rows] = qs.w_node
     out.reason[rows] = NO_PATH
     if table.n_paths == 0:
         return
@@ -114,9 +111,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     n = len(p)
     is_dodge = dodge_edge >= 0
     # the attacks of the queries, CSR, in each query's node frame
-    atts = [np.asarray(q["att"], np.float32) for q in qs]
-    att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int32)
-    att32 = np.ascontiguousarray(np.concatenate(atts), np.float32)
+    att_off = qs.att_off.astype(np.int32)
+    att32 = np.ascontiguousarray(qs.att, np.float32)
     # stage 4: pruning of dodge paths, one launch (without pruning, the same counts give Va
     # afterwards, for the safe dodge candidates only: the others are never chosen)
     do_prune = (not exhaustive) if prune is None else prune
@@ -147,27 +143,44 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     out.reason[rows[had]] = ALL_PRUNED
     if not alive.any():
         return
-    # stage 5: minimum distances of the survivors, one launch
+    # stage 5: minimum distances of the survivors
     ii = np.nonzero(alive)[0]
-    if ii.size == n:                          # every candidate: the timelines as they are
-        sub_off = np.asarray(seg_off, np.int32)
-        sel = slice(None)
+    seg_off = np.asarray(seg_off, np.int32)
+    # the kernels' dtypes, converted once for every launch below
+    s_edge = np.ascontiguousarray(seg_edge, np.int32)
+    s_t0, s_f0, s_rate = (np.asarray(x, np.float32) for x in (seg_t0, seg_f0, seg_rate))
+    s_place = np.ascontiguousarray(seg_place, np.float32)
+    q32 = qidx.astype(np.int32)
+
+    def distances(idx, caps=None, stop=cfg.clearance):
+        """pair_min_distance of candidates ``idx`` (one launch); a hit candidate needs
+        no exact distance (``stop``), nor one beyond its ``caps``."""
+        if idx.size == n:                     # every candidate: the timelines as they are
+            sub_off, sel = seg_off, slice(None)
+        else:
+            lens = seg_off[idx + 1] - seg_off[idx]
+            sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+            sel = np.repeat(seg_off[idx] - sub_off[:-1], lens) + np.arange(sub_off[-1])
+        d, t, _, _ = engine.backend.impl.pair_min_distance(
+            att32, att_off, engine._spheres, engine._frame_off, sub_off, s_edge[sel],
+            s_t0[sel], s_f0[sel], s_rate[sel], s_place[sel], q32[idx], stop_below=stop,
+            caps=caps)
+        return d.astype(np.float64), t
+
+    bound = cfg.bound and cfg.wd > 0
+    if bound:
+        # safety of every survivor: only attack spheres that can come within the clearance
+        md, tmin = distances(ii, np.full(ii.size, cfg.clearance))
     else:
-        lens = seg_off[ii + 1] - seg_off[ii]
-        sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
-        sel = np.repeat(seg_off[ii] - sub_off[:-1], lens) + np.arange(sub_off[-1])
-    md, tmin, _, _ = engine.backend.impl.pair_min_distance(
-        att32, att_off, engine._spheres, engine._frame_off, sub_off,
-        np.ascontiguousarray(seg_edge[sel]), seg_t0[sel].astype(np.float32),
-        seg_f0[sel].astype(np.float32), seg_rate[sel].astype(np.float32),
-        np.ascontiguousarray(seg_place[sel], np.float32), qidx[ii].astype(np.int32),
-        stop_below=cfg.clearance)             # a hit candidate needs no exact distance
-    md = md.astype(np.float64)
+        md, tmin = distances(ii)
     safe = md >= cfg.clearance
     if not do_prune:
         sd = ii[safe & is_dodge[ii]]
         if sd.size:
             overlap(sd)
+    if bound and safe.any():
+        _bound_distances(cfg, md, tmin, safe, Va[ii], (1.0 - p[ii]) ** 2, qidx[ii],
+                         lambda j, caps: distances(ii[j], caps))
     Vt = (1.0 - p[ii]) ** 2
     V = cfg.wa * Va[ii] + cfg.wd * md + cfg.wt * Vt
     qi = qidx[ii]
@@ -206,3 +219,38 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, seg_off, seg_edge, seg_t
     segs = dict(edge=seg_edge, t0=seg_t0, f0=seg_f0, rate=seg_rate, place=seg_place)
     out.set_chosen(r, bk, path_off, path_edges, seg_off, segs, end_t, entry_seg, entry_tau,
                    engine.blend_s)
+
+
+def _bound_distances(cfg, md, tmin, safe, Va, Vt, qi, dist) -> None:
+    """Branch and bound of the exact distances of safe candidates, in place.
+
+    ``md``/``tmin`` come from the safety test (exact up to the clearance,
+    ``+inf`` beyond it).  The lower bound of a safe candidate's V is ``wa·Va +
+    wt·Vt + wd·d0`` with ``d0`` its distance if known, else the clearance.  Per
+    query the candidate of the smallest bound gets its exact distance (one
+    launch for all queries); that gives the query's V to beat, ``V*``.  Every
+    other safe candidate whose bound does not exceed ``V*`` is evaluated up to
+    the distance at which it would tie ``V*`` (its cap, with a margin for
+    rounding; one launch); beyond it, it cannot be chosen and keeps ``+inf``.
+    So the choice (the smallest V, ties: the first) and the chosen distance
+    are those of exact distances for every candidate.  ``dist(j, caps)`` gives
+    ``(md, tmin)`` of candidates ``j`` (indices into these arrays).
+    """
+    known = np.isfinite(md)                   # hits (-inf) and exact ones up to the clearance
+    lb = cfg.wa * Va + cfg.wt * Vt + cfg.wd * np.where(known, md, cfg.clearance)
+    cand = np.nonzero(safe)[0]
+    order = cand[np.lexsort((cand, lb[cand], qi[cand]))]
+    first = np.ones(order.size, bool)
+    first[1:] = qi[order][1:] != qi[order][:-1]
+    lead = order[first]
+    todo = lead[~known[lead]]
+    if todo.size:
+        md[todo], tmin[todo] = dist(todo, None)
+    vstar = np.full(int(qi.max()) + 1, np.inf)
+    vstar[qi[lead]] = cfg.wa * Va[lead] + cfg.wd * md[lead] + cfg.wt * Vt[lead]
+    rest = order[~first]
+    rest = rest[~known[rest] & (lb[rest] <= vstar[qi[rest]])]
+    if rest.size:
+        caps = (vstar[qi[rest]] - cfg.wa * Va[rest] - cfg.wt * Vt[rest]) / cfg.wd
+        md[rest], tmin[rest] = dist(rest, caps * (1.0 + 1e-9) + 1e-9)
+
