@@ -14,10 +14,10 @@ limits numba to one thread and PoCL to one compute thread, so one Dask
 worker process with one thread uses one core (start workers with
 ``--nthreads 1``; see ``docs/batch.md``).
 
-Results travel as :func:`pack` dicts of arrays (the same layout as the
-``dodge-results/1`` file of :mod:`dodge.score`); :func:`merge` concatenates
-:class:`BatchResult` s.  Dask is imported only inside the functions that
-need a client.
+Results travel as :func:`~dodge.search.results.pack` dicts of arrays (the
+same layout as the ``dodge-results/1`` file of :mod:`dodge.score`);
+:func:`merge` is :meth:`BatchResult.concat`.  Dask is imported only inside
+the functions that need a client.
 """
 from __future__ import annotations
 
@@ -26,106 +26,17 @@ import threading
 
 import numpy as np
 
-from .search.batch import BatchResult
+# the results' wire format lives with the results; re-exported here for compatibility
+from .search.results import (ENTRY_FIELDS, PACKED_KEYS, RESULT_FIELDS,  # noqa: F401
+                             SEG_FIELDS, BatchResult, pack, results_equal, unpack)
 
 __all__ = ["ClusterRunner", "dodge_batch", "merge", "pack", "results_equal", "unpack", "warm_up"]
 
-RESULT_FIELDS = ("found", "reason", "kind", "p", "Va", "Vd", "Vt", "V", "min_distance", "t_min",
-                 "t_align", "t_dodge", "dodge_edge", "source", "candidates", "after_timing",
-                 "after_pruning", "evaluated", "safe", "grid_candidates", "w_node", "dodge_window",
-                 "safe_dodges")
-SEG_FIELDS = ("edge", "t0", "f0", "rate", "place")
-ENTRY_FIELDS = ("entry_seg", "entry_t", "blend_s")     # per chosen row; -1 / NaN: no entry
-PACKED_KEYS = frozenset(RESULT_FIELDS + ("path_offsets", "path_edges", "seg_rows", "seg_offsets",
-                                         "seg_end_t") + tuple("seg_" + k for k in SEG_FIELDS)
-                        + tuple("seg_" + k for k in ENTRY_FIELDS))
-
-
-# --------------------------------------------------------------------------- wire format
-def pack(r: BatchResult) -> dict:
-    """A :class:`BatchResult` as a flat dict of arrays.
-
-    The scalar fields ``(n,)`` (``w_node (n, 3)``), the chosen paths CSR
-    (``path_offsets (n+1,) int32``, ``path_edges``), and the chosen timelines
-    CSR: ``seg_rows (m,) int32`` (the rows with a result), ``seg_offsets
-    (m+1,) int64``, ``seg_edge`` int32, ``seg_t0`` s, ``seg_f0`` frames,
-    ``seg_rate`` frames/s, ``seg_place (S, 4)`` (cos, sin, tx, tz, node frame),
-    ``seg_end_t (m,)`` s.
-    """
-    d = {k: np.asarray(getattr(r, k)) for k in RESULT_FIELDS}
-    d["path_offsets"] = np.asarray(r.path_offsets, np.int32)
-    d["path_edges"] = np.asarray(r.path_edges, np.int32)
-    ch = r.seg.get("chosen", {})
-    rows = np.array(sorted(ch), np.int32)
-    d["seg_rows"] = rows
-    d["seg_offsets"] = np.concatenate([[0], np.cumsum([len(ch[i]["edge"]) for i in rows])]
-                                      ).astype(np.int64)
-    for k in SEG_FIELDS:
-        parts = [np.asarray(ch[i][k]) for i in rows]
-        if parts:
-            d["seg_" + k] = np.concatenate(parts)
-        else:
-            d["seg_" + k] = np.zeros((0, 4) if k == "place" else 0,
-                                     np.int32 if k == "edge" else np.float64)
-    d["seg_end_t"] = np.array([ch[i]["end_t"] for i in rows], np.float64)
-    d["seg_entry_seg"] = np.array([ch[i].get("entry_seg", -1) for i in rows], np.int64)
-    d["seg_entry_t"] = np.array([ch[i].get("entry_t", np.nan) for i in rows], np.float64)
-    d["seg_blend_s"] = np.array([ch[i].get("blend_s", np.nan) for i in rows], np.float64)
-    return d
-
-
-def unpack(d) -> BatchResult:
-    """The inverse of :func:`pack`."""
-    n = int(np.asarray(d["found"]).shape[0])
-    r = BatchResult(n, **{k: np.array(d[k]) for k in RESULT_FIELDS})
-    r.path_offsets = np.array(d["path_offsets"], np.int32)
-    r.path_edges = np.array(d["path_edges"], np.int32)
-    so = np.asarray(d["seg_offsets"])
-    chosen = {}
-    for j, row in enumerate(np.asarray(d["seg_rows"]).tolist()):
-        s0, s1 = so[j], so[j + 1]
-        rec = {k: np.array(d["seg_" + k][s0:s1]) for k in SEG_FIELDS}
-        rec["path"] = r.path(row).copy()
-        rec["end_t"] = float(d["seg_end_t"][j])
-        if "seg_entry_seg" in d and int(d["seg_entry_seg"][j]) >= 0:
-            rec.update(entry_seg=int(d["seg_entry_seg"][j]), entry_t=float(d["seg_entry_t"][j]),
-                       blend_s=float(d["seg_blend_s"][j]))
-        chosen[row] = rec
-    if chosen:
-        r.seg["chosen"] = chosen
-    return r
-
-
-def _merge_packed(ps) -> dict:
-    d = {k: np.concatenate([p[k] for p in ps]) for k in RESULT_FIELDS}
-    base = np.cumsum([0] + [len(p["found"]) for p in ps])
-    pbase = np.cumsum([0] + [len(p["path_edges"]) for p in ps])
-    sbase = np.cumsum([0] + [len(p["seg_edge"]) for p in ps])
-    d["path_offsets"] = np.concatenate([[0]] + [p["path_offsets"][1:] + pbase[i]
-                                                for i, p in enumerate(ps)]).astype(np.int32)
-    d["path_edges"] = np.concatenate([p["path_edges"] for p in ps]).astype(np.int32)
-    d["seg_rows"] = np.concatenate([p["seg_rows"] + base[i] for i, p in enumerate(ps)]
-                                   ).astype(np.int32)
-    d["seg_offsets"] = np.concatenate([[0]] + [p["seg_offsets"][1:] + sbase[i]
-                                                for i, p in enumerate(ps)]).astype(np.int64)
-    for k in SEG_FIELDS + ("end_t",) + ENTRY_FIELDS:
-        d["seg_" + k] = np.concatenate([p["seg_" + k] for p in ps])
-    return d
-
-
-def results_equal(a: BatchResult, b: BatchResult) -> bool:
-    """Whether two results hold exactly the same arrays (NaN equal to NaN, dtypes equal)."""
-    pa, pb = pack(a), pack(b)
-    return all(pa[k].dtype == pb[k].dtype and np.array_equal(
-        pa[k], pb[k], equal_nan=pa[k].dtype.kind == "f") for k in PACKED_KEYS)
-
 
 def merge(results) -> BatchResult:
-    """Concatenate :class:`BatchResult` s (or packed dicts) in order; rows renumbered."""
-    ps = [r if isinstance(r, dict) else pack(r) for r in results]
-    if not ps:
-        raise ValueError("merge: no results")
-    return unpack(_merge_packed(ps))
+    """Concatenate :class:`BatchResult` s (or packed dicts) in order; rows renumbered
+    (:meth:`BatchResult.concat`, kept here for compatibility)."""
+    return BatchResult.concat(list(results))
 
 
 # --------------------------------------------------------------------------- worker side
@@ -187,10 +98,17 @@ def _warm(graph_path, backend, config):
 
 # --------------------------------------------------------------------------- client side
 def _inputs(states, attacks):
+    """``(state arrays, AttackBatch)``: states as a sequence of State or already as the
+    arrays of :func:`dodge.score.states_arrays` (then kept as they are)."""
     from .attacks import AttackBatch
     from .score import states_arrays
     ab = attacks if isinstance(attacks, AttackBatch) else AttackBatch.from_attacks(attacks)
-    sa = states_arrays(list(states))
+    if isinstance(states, dict):
+        sa = dict(edge=np.asarray(states["edge"], np.int32).reshape(-1),
+                  time=np.asarray(states["time"], np.float64).reshape(-1),
+                  transform=np.asarray(states["transform"], np.float64).reshape(-1, 3))
+    else:
+        sa = states_arrays(list(states))
     if len(sa["edge"]) != len(ab):
         raise ValueError(f"dodge_batch: {len(sa['edge'])} states but {len(ab)} attacks")
     return sa, ab
@@ -205,10 +123,16 @@ class ClusterRunner:
     graph_path : str -- a graph file every worker can read (a shared filesystem)
     backend : str -- the back end the workers use; config : SearchConfig or None
     own_client : bool -- :meth:`close` closes ``client`` (it was opened for this runner)
+    in_flight : int or None -- chunks submitted and not yet collected (default twice the
+        workers, at least 2): a chunk's queries are made only when it is submitted, so
+        memory on the client does not grow with the number of chunks
+
+    What travels is arrays only: per chunk the states' ``edge, time, transform`` and the
+    attacks' ``spheres, counts`` out, the :func:`pack` dict of its results back.
     """
 
     def __init__(self, client, graph_path, backend="numba", config=None, exhaustive=False,
-                 own_client=False):
+                 own_client=False, in_flight=None):
         from .search.config import SearchConfig
         self.client = client
         self.own_client = own_client
@@ -216,6 +140,7 @@ class ClusterRunner:
         self.backend_name = backend
         self.config = config if config is not None else SearchConfig()
         self.exhaustive = exhaustive
+        self.in_flight = in_flight
 
     def close(self) -> None:
         """Close the client if this runner opened it (``dodge score --scheduler``)."""
@@ -224,23 +149,49 @@ class ClusterRunner:
 
     def run_chunks(self, states, attacks, chunks):
         """Yield ``(i, BatchResult)`` for each ``chunks[i] = (start, stop)`` as they finish."""
-        from dask.base import tokenize
-        from distributed import as_completed
+        from .score import ArrayQueries
         sa, ab = _inputs(states, attacks)
-        tok = tokenize(self.graph_path, self.backend_name, repr(self.config), sa["edge"],
-                       sa["time"], ab.counts)
+        for i, r, _ in self.run_queries(ArrayQueries(sa, ab), chunks):
+            yield i, r
+
+    def run_queries(self, queries, chunks):
+        """Yield ``(i, BatchResult, (state arrays, columns))`` for each ``chunks[i]`` as they
+        finish; ``queries`` is a query source (:class:`dodge.score.ArrayQueries`,
+        :class:`dodge.score.RandomQueries`): a chunk is made when it is submitted."""
+        import uuid
+
+        from distributed import as_completed
+        tok = uuid.uuid4().hex
+        window = self.in_flight
+        if window is None:
+            window = max(2, 2 * len(self.client.scheduler_info().get("workers", {})))
+        todo = iter(enumerate(chunks))
         futs = {}
-        for i, (a, b) in enumerate(chunks):
-            f = self.client.submit(_run_chunk, self.graph_path, self.backend_name, self.config,
-                                   self.exhaustive, sa["edge"][a:b], sa["time"][a:b],
-                                   sa["transform"][a:b], ab.spheres[a:b], ab.counts[a:b],
-                                   key=f"dodge-chunk-{tok}-{a}-{b}", pure=False)
-            futs[f] = i
-        for f in as_completed(list(futs)):
-            i = futs.pop(f)
-            d = f.result()
-            f.release()
-            yield i, unpack(d)
+
+        def submit(ac):
+            for i, (a, b) in todo:
+                sa, ab, cols = queries.chunk(a, b)
+                f = self.client.submit(_run_chunk, self.graph_path, self.backend_name,
+                                       self.config, self.exhaustive, sa["edge"], sa["time"],
+                                       sa["transform"], ab.spheres, ab.counts,
+                                       key=f"dodge-chunk-{tok}-{a}-{b}", pure=False)
+                futs[f] = (i, sa, cols)
+                ac.add(f)
+                return
+
+        ac = as_completed()
+        try:
+            for _ in range(int(window)):
+                submit(ac)
+            for f in ac:
+                i, sa, cols = futs.pop(f)
+                d = f.result()
+                f.release()
+                submit(ac)
+                yield i, unpack(d), (sa, cols)
+        finally:
+            for f in futs:
+                f.cancel()
 
 
 def warm_up(client, graph_path, backend="numba", config=None) -> dict:
@@ -256,20 +207,23 @@ def dodge_batch(client, graph_path, states, attacks, chunk_size=1000, backend="n
     ----------
     client : distributed.Client -- connected to the cluster
     graph_path : str -- graph file (``MotionGraph.save``) readable by every worker
-    states : sequence of State (n); attacks : sequence of Attack / (K, 5) arrays, or an
-        AttackBatch (n)
+    states : sequence of State (n), or their arrays (dict ``edge, time, transform``, as
+        :func:`dodge.score.states_arrays` gives them)
+    attacks : sequence of Attack / (K, 5) arrays, or an AttackBatch (n)
     chunk_size : int -- queries per task
     backend : str -- region-kernel back end on the workers; config : SearchConfig
 
+    The chunks travel as arrays (states' edge/time/transform, the attacks' spheres and
+    counts) and come back as packed results, joined with :meth:`BatchResult.concat`.
     See also :meth:`dodge.Engine.dodge_batch` (one machine) and
     :func:`dodge.score.score` (resumable, writes files).
     """
+    from .score import ArrayQueries
     if int(chunk_size) < 1:
         raise ValueError(f"dodge_batch: chunk_size must be >= 1, got {chunk_size}")
     sa, ab = _inputs(states, attacks)
     n = len(ab)
     chunks = [(a, min(a + int(chunk_size), n)) for a in range(0, n, int(chunk_size))]
-    from .score import states_from_arrays
     runner = ClusterRunner(client, graph_path, backend, config, exhaustive)
-    done = dict(runner.run_chunks(states_from_arrays(**sa), ab, chunks))
-    return merge([done[i] for i in range(len(chunks))])
+    done = {i: r for i, r, _ in runner.run_queries(ArrayQueries(sa, ab), chunks)}
+    return BatchResult.concat([done[i] for i in range(len(chunks))])

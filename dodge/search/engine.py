@@ -27,7 +27,7 @@ from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed
 from .paths import PathTable, enumerate_paths
 from ..errors import QueryError
 from .prepare import Queries, as_queries, prepare_batch
-from .batch import SOURCES, BatchResult, evaluate_batch, finish, merge_rows
+from .batch import SOURCES, BatchResult, evaluate_batch, merge_rows
 from .reactive_eval import evaluate_reactive, search_reactive
 from .glance import batch_row
 from .result import DodgeResult
@@ -279,9 +279,9 @@ class Engine:
         elif n <= blk:
             out = self._dodge_block(states, atts, exhaustive, ms, 0)
         else:
-            from ..distributed import merge
-            out = merge([self._dodge_block(states[a:a + blk], atts[a:a + blk], exhaustive, ms, a)
-                         for a in range(0, n, blk)])
+            out = BatchResult.concat([self._dodge_block(states[a:a + blk], atts[a:a + blk],
+                                                        exhaustive, ms, a)
+                                      for a in range(0, n, blk)])
         out.fps = self.fps                   # so that out[i] can tell the scaled edges
         return out
 
@@ -306,7 +306,6 @@ class Engine:
         from concurrent.futures import ThreadPoolExecutor
 
         from ..backends.numba_be import serial_here
-        from ..distributed import merge
 
         def run(a):
             sub = {}
@@ -319,7 +318,7 @@ class Engine:
         for _, sub in parts:
             for k, v in sub.items():
                 ms[k] = ms.get(k, 0.0) + v
-        return merge([r for r, _ in parts])
+        return BatchResult.concat([r for r, _ in parts])
 
     def _dodge_block(self, states, atts, exhaustive, ms, first) -> BatchResult:
         """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages).
@@ -340,7 +339,7 @@ class Engine:
             raise e.shifted(first) from None
         _add_ms(ms, "prepare", t)
         if not cfg.entries:
-            return finish(self._graph_block(qs, exhaustive, ms))
+            return self._graph_block(qs, exhaustive, ms)
         t = time.perf_counter()
         out = BatchResult.empty(n)
         search_reactive(self, qs, exhaustive, out)
@@ -350,7 +349,7 @@ class Engine:
         if todo.size and cfg.graph_fallback:
             sub = self._graph_block(qs.take(todo), exhaustive, ms)
             merge_rows(out, todo, sub)
-        return finish(out)
+        return out
 
     def _graph_block(self, qs, exhaustive, ms) -> BatchResult:
         """The graph search (grid, enumeration, fallback) for prepared queries ``qs``."""
@@ -435,7 +434,7 @@ class Engine:
         evaluate_batch(self, as_queries(q), table, np.zeros(table.n_paths, np.int64),
                        exhaustive, out,
                        np.arange(1))
-        return self.result(finish(out), 0)
+        return self.result(out, 0)
 
     # ------------------------------------------------------------------ synthesis
     def synthesize(self, state: State, result: DodgeResult, fps: float | None = None,
