@@ -28,7 +28,7 @@ _EXPORTS = {
     "GraphConfig": "dodge.graph.config", "build_graph": "dodge.graph.build",
     "MotionGraph": "dodge.graph.model", "load_graph": "dodge.graph.io",
     # engine and search
-    "MaskConfig": "dodge.engine.masks", "BodyModel": "dodge.engine.body",
+    "MaskConfig": "dodge.geometry.masks", "BodyModel": "dodge.geometry.body",
     "get_backend": "dodge.backends", "available_backends": "dodge.backends",
     "Attack": "dodge.attack", "Engine": "dodge.search.engine",
     "SearchConfig": "dodge.search.config", "GridConfig": "dodge.search.grid",

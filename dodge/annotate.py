@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .annotations import FORMAT, Action, Annotations
-from .engine.body import body_part
+from .geometry.body import body_part
 from .motion import quat as Q
 from .motion.ops import mirror_name
 from .motion.skeleton import Clip

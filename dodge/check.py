@@ -2,7 +2,7 @@
 
 Independent of the engine's sphere approximation and rasterisation: the
 body is a capsule along every bone (radius by body part, the same table as
-:mod:`dodge.engine.body`) plus a head sphere, evaluated on the clip's
+:mod:`dodge.geometry.body`) plus a head sphere, evaluated on the clip's
 frames interpolated to each attack sphere's own time.  Used by ``dodge
 demo`` to count hits among returned dodges (DESIGN.md §6 "Quality").
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .engine.body import BodyModel, body_part, extended_points
+from .geometry.body import BodyModel, body_part, extended_points
 
 
 def _segment_distance(p, a, b):

@@ -83,7 +83,7 @@ class SelfTest:
 # ----------------------------------------------------------------------------- inputs
 
 def _placements(rng, n, spread):
-    from .engine.masks import placement
+    from .geometry.masks import placement
     return placement(rng.uniform(-spread, spread, n), rng.uniform(-spread, spread, n),
                      rng.uniform(-np.pi, np.pi, n))
 
@@ -109,7 +109,7 @@ def selftest_inputs(seed: int, P: int = 80):
     """Seeded inputs of the three kernels: ``(cfg, rasterise, pair_overlap, pair_min_distance)``
     argument tuples (every array float32 metres / seconds or int32, see
     :class:`dodge.backends.Backend`)."""
-    from .engine.masks import MaskConfig
+    from .geometry.masks import MaskConfig
     cfg = MaskConfig()
     rng = np.random.default_rng(seed)
     ras = (_spheres(rng, 4 * P, cfg, rmax=0.4), _csr(rng, 4 * P, P), _placements(rng, P, 0.1))

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .motion import quat as Q
-
 IDENTITY = np.zeros(3)
 
 
@@ -61,8 +59,17 @@ def apply_points(t, p) -> np.ndarray:
 
 
 def yaw_quat(yaw) -> np.ndarray:
-    """Quaternions ``(..., 4)`` of rotations by ``yaw`` about +Y."""
-    return Q.axis_angle("Y", yaw)
+    """Quaternions ``(..., 4)`` of rotations by ``yaw`` about +Y.
+
+    The same numbers as ``dodge.motion.quat.axis_angle("Y", yaw)`` (``w, x, y, z``
+    order), written out here so that this foundation module imports nothing of
+    :mod:`dodge.motion` (the layer above it).
+    """
+    angle = np.asarray(yaw, dtype=np.float64)
+    q = np.zeros(angle.shape + (4,), dtype=np.float64)
+    q[..., 0] = np.cos(angle / 2)
+    q[..., 2] = np.sin(angle / 2)
+    return q
 
 
 def to_placement(t) -> np.ndarray:

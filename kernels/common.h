@@ -7,7 +7,7 @@
  * order; FP_CONTRACT is OFF so that no a*b+c is fused into an fma (the tests
  * include spheres whose border pixel would flip if it were).
  *
- * Mask layout (see dodge/engine/masks.py): per slab res*res bits, bit
+ * Mask layout (see dodge/geometry/masks.py): per slab res*res bits, bit
  * b = iz*res + ix in uint word b/32, bit b%32 (LSB first).
  *
  * Work split: a work-group owns one set or pair and walks the slabs; a slab
@@ -55,7 +55,7 @@ typedef struct {
 #define NO_ROW 0x7fffffff
 
 /* Conservative inclusive candidate range along one axis
- * (dodge.engine.masks.candidate_range); lo > hi when outside the window. */
+ * (dodge.geometry.masks.candidate_range); lo > hi when outside the window. */
 static inline int2 cand_range(float c, float r, geom_t g)
 {
     float marg = 0.5f + 1e-5f * ((fabs(c) + r) * g.inv_pixel + (float)g.res);

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from dodge.backends import get_backend
-from dodge.engine.masks import (
+from dodge.geometry.masks import (
     MaskConfig,
     apply_placement,
     compose,

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from dodge.backends import get_backend
-from dodge.engine.body import BodyModel, body_spheres, sphere_layout
-from dodge.engine.masks import identity_placement, popcount
-from dodge.engine.regions import dodge_frame_range
+from dodge.geometry.body import BodyModel, body_spheres, sphere_layout
+from dodge.geometry.masks import identity_placement, popcount
+from dodge.graph.regions import dodge_frame_range
 
 from .backend_util import need_backend
 
@@ -25,7 +25,7 @@ def test_spheres_cover_their_capsules(boxing_set):
     sph = body_spheres(sk, clip.root_pos[:5], clip.rotations[:5], lay, model)[2]  # frame 2
     pos = clip.positions()[2].astype(np.float64)
     rng = np.random.default_rng(0)
-    from dodge.engine.body import body_part
+    from dodge.geometry.body import body_part
     for j in range(1, sk.n_joints):
         p = sk.parents[j]
         part = body_part(sk.names[p])
@@ -103,7 +103,7 @@ def test_real_dodge_edges_rasterise_identically(boxing_graph, backend):
 
 def test_build_graph_passes_its_region_settings_on(synthetic_set):
     """build_graph's body_model / mask_config reach the region data (issue 13's mend)."""
-    from dodge.engine.masks import MaskConfig
+    from dodge.geometry.masks import MaskConfig
     from dodge.graph.build import build_graph
     from dodge.graph.config import GraphConfig
     mc = MaskConfig(res=64)

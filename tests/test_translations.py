@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from dodge.attack import Attack
-from dodge.engine.body import body_spheres
+from dodge.geometry.body import body_spheres
 from dodge.motion.bvh import load_bvh, write_bvh
 from dodge.motion.skeleton import Clip, Skeleton
 from dodge.motionset import load_motion_set

@@ -121,7 +121,7 @@ def test_dodge_masks_hand_made_sphere(small_graph):
     inside = np.hypot(xc[None, :] - 0.503, xc[:, None] - 0.497) < 0.05 - 1e-6
     assert np.all(m.attack[0][inside])
     # the body and avoid images are the graph's saved bitsets
-    from dodge.engine.masks import unpack_bits
+    from dodge.geometry.masks import unpack_bits
     row = int(g.arrays["edge_mask"][e])
     assert np.array_equal(m.body, unpack_bits(g.arrays["mask_body"][row], cfg.res))
     # outside the time window nothing is drawn; a placement moves the sphere

@@ -31,7 +31,7 @@ import threading
 
 import numpy as np
 
-from ..engine.masks import MaskConfig
+from ..geometry.masks import MaskConfig
 from ..errors import BackendUnavailable
 
 __all__ = ["BACKENDS", "Backend", "BackendUnavailable", "available_backends", "get_backend"]
@@ -142,7 +142,7 @@ def _index(fn, name, idx, n, what):
 
 def _check_cfg(cfg):
     if not isinstance(cfg, MaskConfig):
-        raise TypeError(f"cfg must be a dodge.engine.MaskConfig, got {type(cfg).__name__}")
+        raise TypeError(f"cfg must be a dodge.geometry.MaskConfig, got {type(cfg).__name__}")
 
 
 def _check_rasterise(spheres, set_offsets, placements):
@@ -256,14 +256,14 @@ class Backend:
         set_offsets : (S+1,) int32
             CSR: set ``k`` is ``spheres[set_offsets[k]:set_offsets[k+1]]``.
         placements : (S, 4) float32
-            ``(c, s, tx, tz)`` set frame → mask frame (see :mod:`dodge.engine.masks`).
+            ``(c, s, tx, tz)`` set frame → mask frame (see :mod:`dodge.geometry.masks`).
         cfg : MaskConfig, optional
             Mask geometry (default ``MaskConfig()``).
 
         Returns
         -------
         (S, n_slabs, W) uint32
-            Bitsets in the layout of :mod:`dodge.engine.masks`.
+            Bitsets in the layout of :mod:`dodge.geometry.masks`.
         """
         cfg = MaskConfig() if cfg is None else cfg
         _check_cfg(cfg)

@@ -30,7 +30,7 @@ import threading
 import numpy as np
 from numba import config, njit, prange
 
-from ..engine.masks import MaskTables
+from ..geometry.masks import MaskTables
 from .numpy_ref import mark_stopped
 
 __all__ = ["NumbaBackend"]
@@ -63,7 +63,7 @@ else:
 
 @njit(cache=True, inline="always")
 def _cand(c, r, inv_pixel, offset, res):
-    """Conservative pixel range (float32), as :func:`dodge.engine.masks.candidate_range`."""
+    """Conservative pixel range (float32), as :func:`dodge.geometry.masks.candidate_range`."""
     marg = HALF + MARG * ((abs(c) + r) * inv_pixel + np.float32(res))
     lo = math.floor((c - r) * inv_pixel + offset - marg)
     hi = math.ceil((c + r) * inv_pixel + offset + marg)

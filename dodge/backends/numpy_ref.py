@@ -9,15 +9,15 @@ distance of "Evaluation", and §5 (the reference implementation).
 
 The functions take already-validated arrays (see :mod:`dodge.backends`, whose
 public wrappers check shapes, dtypes and CSR offsets once for every back end)
-and the host tables of :func:`dodge.engine.masks.mask_tables`.  The
+and the host tables of :func:`dodge.geometry.masks.mask_tables`.  The
 rasterisation rule, the bit layout and the placement rule are documented in
-:mod:`dodge.engine.masks`.
+:mod:`dodge.geometry.masks`.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..engine.masks import MaskTables, apply_placement, candidate_range, pack_bits, popcount
+from ..geometry.masks import MaskTables, apply_placement, candidate_range, pack_bits, popcount
 
 __all__ = ["NumpyBackend"]
 

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..engine.masks import MaskTables
+from ..geometry.masks import MaskTables
 from . import _opencl_runtime as R
 from .numpy_ref import mark_stopped
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..backends import get_backend
 from ..cliargs import names_list
-from ..engine.masks import MaskConfig, placement
+from ..geometry.masks import MaskConfig, placement
 from ..errors import BackendUnavailable
 
 __all__ = ["bandwidth_probe", "main", "make_inputs", "run_kernel_bench"]

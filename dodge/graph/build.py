@@ -5,7 +5,7 @@ Gleicher & Pighin 2002: frame distances → transitions (local minima below
 a threshold, never inside an annotated action) → nodes at every transition
 end point → clip edges and blended transition edges, each in its own local
 frame → action and speed flags → the strongly connected component kept →
-body spheres and dodge masks (the region engine, when available).
+body spheres and dodge masks (:mod:`dodge.graph.regions`).
 """
 from __future__ import annotations
 
@@ -17,10 +17,12 @@ import numpy as np
 from .. import transform2d as T2
 from ..annotations import NO_DODGES
 from ..motion.units import check_units
+from ..geometry.masks import MaskConfig
 from . import edges as EG
 from .config import GraphConfig
 from .model import MotionGraph
 from .prune import choose_component
+from .regions import attach_regions
 from .speed import TRANSITION, edge_flags_of, frame_speed_flags
 
 __all__ = ["build_graph"]
@@ -117,10 +119,10 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         Build parameters (defaults of DESIGN.md §4).
     progress : bool
         Print each stage and its time.
-    body_model : dodge.engine.body.BodyModel or None
+    body_model : dodge.geometry.body.BodyModel or None
         Body-sphere table of the region data saved with the graph (default
         ``BodyModel()``).
-    mask_config : dodge.engine.masks.MaskConfig or None
+    mask_config : dodge.geometry.masks.MaskConfig or None
         Slab-mask geometry of the dodge masks (default ``MaskConfig()``).
     engine_config : BodyModel or MaskConfig or None
         Older spelling: either of the two above.
@@ -343,26 +345,20 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
             a["edge"] = -1
     prog.stage("prune (SCC)")
 
-    # 7. region data (body spheres, dodge masks), when the engine exists
+    # 7. region data (body spheres, dodge masks)
     graph_meta = dict(config=_config_dict(cfg), window_frames=K,
                       summary=dict(frames=int(sum(n_frames)), clips=len(clips),
                                    input_seconds=float(sum(n_frames) / fps), **pre,
                                    scc=comp_info),
                       stage_seconds=prog.times)
     graph = MotionGraph(arrays, fps, skel, [c.name for c in clips], actions, graph_meta)
-    try:
-        from ..engine.regions import attach_regions
-    except ImportError:
-        attach_regions = None
-    if attach_regions is not None:
-        if engine_config is not None:
-            from ..engine.masks import MaskConfig
-            if isinstance(engine_config, MaskConfig):
-                mask_config = mask_config or engine_config
-            else:
-                body_model = body_model or engine_config
-        attach_regions(graph, body_model, mask_config)
-        prog.stage("body spheres + masks")
+    if engine_config is not None:
+        if isinstance(engine_config, MaskConfig):
+            mask_config = mask_config or engine_config
+        else:
+            body_model = body_model or engine_config
+    attach_regions(graph, body_model, mask_config)
+    prog.stage("body spheres + masks")
     if cfg.entries:
         from .entries import attach_entries
         graph.meta["entry_stats"] = attach_entries(graph, cfg)

@@ -39,7 +39,7 @@ Arrays (E edges, N nodes, TF edge frames in all, J joints)
 ``edge_dodge_t, edge_attack_t`` (E, 2) float32 seconds from the edge start
     ``[start, end]`` of that dodge / attack (NaN when none).
 ``sphere_frames`` (TF, B, 4) float32, metres, edge-local frame
-    Body spheres x, y, z, r of each frame (see :mod:`dodge.engine.body`),
+    Body spheres x, y, z, r of each frame (see :mod:`dodge.geometry.body`),
     when the build computed them.
 """
 from __future__ import annotations
@@ -104,14 +104,14 @@ class MotionGraph:
         return self.arrays["out_edges"][o[node]:o[node + 1]]
 
     def mask_config(self):
-        """The :class:`~dodge.engine.masks.MaskConfig` the saved masks use."""
-        from ..engine.masks import MaskConfig
+        """The :class:`~dodge.geometry.masks.MaskConfig` the saved masks use."""
+        from ..geometry.masks import MaskConfig
         mc = self.meta.get("regions", {}).get("mask_config")
         return MaskConfig(**mc) if mc else MaskConfig()
 
     def body_model(self):
-        """The :class:`~dodge.engine.body.BodyModel` of the saved body spheres."""
-        from ..engine.body import BodyModel
+        """The :class:`~dodge.geometry.body.BodyModel` of the saved body spheres."""
+        from ..geometry.body import BodyModel
         bm = self.meta.get("regions", {}).get("body_model")
         return BodyModel(**bm) if bm else BodyModel()
 

@@ -12,7 +12,7 @@ and it draws a node's grid cells with their candidate counts.
 Mask images are ``(n_slabs, res, res)`` bool indexed ``[slab, iz, ix]``;
 pixel ``(ix, iz)`` has its centre at ``x = (ix + 0.5 - res/2) * pixel``,
 ``z = (iz + 0.5 - res/2) * pixel`` metres in the dodge edge's local frame
-(:mod:`dodge.engine.masks`).
+(:mod:`dodge.geometry.masks`).
 """
 from __future__ import annotations
 
@@ -94,7 +94,7 @@ def dodge_masks(graph, edge: int, attack=None, placement=None, window=None,
         ``rasterise`` draws the attack
     """
     from ..backends import Backend, get_backend
-    from ..engine.masks import identity_placement, unpack_bits
+    from ..geometry.masks import identity_placement, unpack_bits
     a = graph.arrays
     if "edge_mask" not in a:
         raise ValueError("dodge_masks: the graph has no region data (edge_mask); build it "

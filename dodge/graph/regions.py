@@ -4,12 +4,18 @@ DESIGN.md §4 "Body spheres" and "Regions and slab masks": at build time
 every edge frame gets its body spheres in the edge's local frame
 (``sphere_frames (TF, B, 4)`` float32, metres), and every dodge edge its
 two slab masks in the same frame (``(M, n_slabs, W)`` uint32, layout of
-:mod:`dodge.engine.masks`):
+:mod:`dodge.geometry.masks`):
 
 * *body-always* — pixels covered at every frame of the dodge range;
 * *avoid* — pixels covered at the dodge start but not in body-always.
 
 ``edge_mask (E,)`` int32 gives each dodge edge its mask row (-1 elsewhere).
+
+Why it lives in :mod:`dodge.graph` (it was ``dodge.engine.regions``): it
+reads and writes a graph's arrays and rasterises through a back end, so it
+needs both the geometry (:mod:`dodge.geometry`) and :mod:`dodge.backends`;
+the graph layer sits above both, and the geometry no longer imports the back
+ends (issue 13, layers that only point down).
 """
 from __future__ import annotations
 
@@ -17,8 +23,9 @@ from dataclasses import asdict
 
 import numpy as np
 
-from .body import BodyModel, body_spheres, sphere_layout
-from .masks import MaskConfig, identity_placement
+from ..backends import get_backend
+from ..geometry.body import BodyModel, body_spheres, sphere_layout
+from ..geometry.masks import MaskConfig, identity_placement
 
 
 def dodge_frame_range(graph, e: int) -> tuple:
@@ -33,7 +40,6 @@ def dodge_frame_range(graph, e: int) -> tuple:
 def attach_regions(graph, body_model: BodyModel | None = None,
                    mask_config: MaskConfig | None = None, backend: str = "auto") -> None:
     """Compute ``sphere_frames``, ``mask_body``, ``mask_avoid``, ``edge_mask`` into ``graph``."""
-    from ..backends import get_backend
 
     model = body_model or BodyModel()
     mcfg = mask_config or MaskConfig()
