@@ -15,9 +15,9 @@ import warnings
 import numpy as np
 
 from .. import transform2d as T2
-from ..annotations import NO_DODGES
-from ..motion.units import check_units
 from ..geometry.masks import MaskConfig
+from ..motion.annotations import NO_DODGES
+from ..motion.units import check_units
 from . import edges as EG
 from .config import GraphConfig
 from .model import MotionGraph
