@@ -30,7 +30,7 @@ _EXPORTS = {
     # engine and search
     "MaskConfig": "dodge.geometry.masks", "BodyModel": "dodge.geometry.body",
     "get_backend": "dodge.backends", "available_backends": "dodge.backends",
-    "Attack": "dodge.attack", "Engine": "dodge.search.engine",
+    "Attack": "dodge.attacks", "Engine": "dodge.search.engine",
     "SearchConfig": "dodge.search.config", "GridConfig": "dodge.search.grid",
     "build_grids": "dodge.search.grid",
     "State": "dodge.search.state", "DodgeResult": "dodge.search.result",

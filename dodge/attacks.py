@@ -1,21 +1,225 @@
-"""Attack sets for experiments and batches (balls at random, sweeps, punches).
+"""Attacks: spheres with position, radius and time, one at a time or in sets.
 
-DESIGN.md §4 and the paper's experiment (§6): balls thrown from a few metres
-away at the character.  :func:`random_balls` and :func:`punches` return a
-list of :class:`~dodge.Attack` in the world frame; :func:`sweep` returns a
-:class:`Sweep` (an :class:`AttackBatch`, one padded array, for the large
-systematic sets of ``dodge score`` and ``dodge coverage``, issue 6).
-Attacks aimed at "the character" assume it stands at ``centre`` facing +Z,
-which is how :func:`dodge.score.idle_states` places it.
+DESIGN.md §2 and §4: an attack is ``(K, 5)`` float32 rows ``x, y, z, r, t``:
+metres in the world frame and seconds from the moment of the query, ``t``
+non-decreasing.  :class:`Attack` holds one (constructors for the paper's
+experiment, a ball thrown at a point, and for real punches taken from
+annotated attack clips, so two characters can fight); :class:`AttackBatch`
+holds many as one padded array, for the large systematic sets of ``dodge
+score`` and ``dodge coverage`` (issue 6).
+
+Sets (the paper's experiment, §6: balls thrown from a few metres away at the
+character): :func:`random_balls` and :func:`punches` return a list of
+:class:`Attack` in the world frame; :func:`sweep` returns a :class:`Sweep`
+(an :class:`AttackBatch`).  Attacks aimed at "the character" assume it stands
+at ``centre`` facing +Z, which is how :func:`dodge.score.idle_states` places it.
+
+One validator checks attack spheres, single or batched (:func:`_check_spheres`):
+errors name the attack, the sphere and the field (``attack[3].r must be > 0``,
+``attacks[12][3].t = -0.1 is negative``).
+
+Layering (issue 13): this module is the query type of the search layer
+(:mod:`dodge.search` imports it), so it imports only that layer or lower ones
+(the foundation modules and :mod:`dodge.graph.edges`); it was two modules,
+``dodge/attack.py`` and ``dodge/attacks.py``, with a validator each.
 """
 from __future__ import annotations
 
+import zipfile
+
 import numpy as np
 
+from . import transform2d as T2
 from ._atomic import atomic_write
-from .attack import Attack
+from .graph.edges import ground_frames
+
+__all__ = ["Attack", "AttackBatch", "Sweep", "is_sweep_file", "punches", "random_balls",
+           "sweep", "validate_attack_array"]
+
+_FIELDS = "xyzrt"
 
 
+# --------------------------------------------------------------------------- validation
+def _numeric(a, name: str) -> np.ndarray:
+    """``a`` as a numeric array, or a ValueError naming ``name``."""
+    try:
+        arr = np.asarray(a)
+    except Exception as e:  # ragged lists and the like
+        raise ValueError(f"{name}: cannot be read as an array ({e})") from None
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating)
+                                   or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"{name}: dtype must be numeric, got {arr.dtype}")
+    return arr
+
+
+def _check_spheres(arr: np.ndarray, valid: np.ndarray, label) -> np.ndarray:
+    """The one check of attack spheres; returns them as float32 (same shape).
+
+    ``arr (N, K, 5)`` numeric; ``valid (N, K)`` bool, False on padding rows
+    (ignored); ``label(i, k)`` names sphere ``k`` of attack ``i`` in messages
+    (``"attack[k]"`` for one attack, ``"attacks[i][k]"`` for a batch).  In
+    this order, each naming the first bad sphere of its kind: a value that is
+    not finite (or too large for float32), a radius that is not > 0, a time
+    before the previous sphere's, a negative time.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        a32 = arr.astype(np.float32)
+        bad = ~np.isfinite(a32) & valid[..., None]
+        if bad.any():
+            i, k, c = np.argwhere(bad)[0]
+            v = arr[i, k, c]
+            if np.isfinite(v):
+                raise ValueError(f"{label(i, k)}.{_FIELDS[c]} = {v:g} is too large for float32")
+            raise ValueError(f"{label(i, k)}.{_FIELDS[c]} is not finite ({v})")
+        r = a32[..., 3]
+        badr = valid & ~(r > 0)
+        if badr.any():
+            i, k = np.argwhere(badr)[0]
+            raise ValueError(f"{label(i, k)}.r must be > 0, got {r[i, k]}")
+        t = a32[..., 4]
+        dec = (np.diff(t, axis=1) < 0) & valid[:, 1:]
+        if dec.any():
+            i, k = np.argwhere(dec)[0]
+            raise ValueError(f"{label(i, k + 1)}.t = {t[i, k + 1]} is before {label(i, k)}.t = "
+                             f"{t[i, k]}: times must be non-decreasing")
+        neg = valid & (t < 0)
+        if neg.any():
+            i, k = np.argwhere(neg)[0]
+            raise ValueError(f"{label(i, k)}.t = {t[i, k]} is negative: times are seconds from "
+                             "the query")
+    return a32
+
+
+def validate_attack_array(a, name: str = "attack") -> np.ndarray:
+    """Check an attack array and return it as C-contiguous float32 ``(K, 5)``.
+
+    Raises ``ValueError`` naming the field and the first bad index
+    (``attack[3].r must be > 0``); see :func:`_check_spheres`.
+    """
+    arr = _numeric(a, name)
+    if arr.ndim != 2 or arr.shape[1] != 5:
+        raise ValueError(f"{name}: shape must be (K, 5) = x, y, z, r, t; got {arr.shape}")
+    if arr.shape[0] == 0:
+        raise ValueError(f"{name}: has no spheres (K = 0)")
+    out = _check_spheres(arr[None], np.ones((1, arr.shape[0]), bool),
+                         lambda i, k: f"{name}[{k}]")
+    return np.ascontiguousarray(out[0])
+
+
+class Attack:
+    """An attack: ``spheres (K, 5)`` float32 x, y, z, r, t (world frame, metres, seconds).
+
+    Parameters
+    ----------
+    spheres : array-like (K, 5)
+    name : str, optional label
+    """
+
+    __slots__ = ("spheres", "name")
+
+    def __init__(self, spheres, name: str = "attack"):
+        self.spheres = validate_attack_array(spheres, "attack")
+        self.spheres.setflags(write=False)
+        self.name = name
+
+    def __len__(self) -> int:
+        return int(self.spheres.shape[0])
+
+    def __repr__(self) -> str:
+        t = self.spheres[:, 4]
+        return f"Attack({self.name!r}, {len(self)} spheres, t {t[0]:.2f}-{t[-1]:.2f} s)"
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.spheres[:, 4]
+
+    def crop(self, centre, radius: float) -> "Attack":
+        """The spheres within ``radius`` metres of ``centre`` (world, metres), times kept.
+
+        The paper's attack regions are the part of the attack near the
+        defender; cropping a ball that way makes its first sphere time the
+        moment it comes close (what ``align="start"`` aligns to).
+        """
+        c = np.asarray(centre, np.float64).reshape(3)
+        d = np.linalg.norm(self.spheres[:, :3] - c, axis=1)
+        keep = d <= radius
+        if not keep.any():
+            raise ValueError(f"Attack.crop: no sphere within {radius} m of {c.tolist()}")
+        return Attack(self.spheres[keep], name=self.name)
+
+    @classmethod
+    def ball(cls, origin, target, speed, radius=0.1, t0=0.0, fps=60, gravity=False,
+             duration=None, past=0.5):
+        """A ball thrown from ``origin`` at ``target`` (world, metres) at ``speed`` m/s.
+
+        It leaves ``origin`` at time ``t0`` (s) and is sampled at ``fps`` until
+        ``past`` metres beyond the target (or for ``duration`` seconds).  With
+        ``gravity`` the launch velocity is chosen so that the ballistic path
+        (g = 9.81 m/s²) still passes through ``target`` at the same time.
+        """
+        o = np.asarray(origin, np.float64).reshape(3)
+        tg = np.asarray(target, np.float64).reshape(3)
+        if not (np.all(np.isfinite(o)) and np.all(np.isfinite(tg))):
+            raise ValueError("Attack.ball: origin and target must be finite 3-vectors")
+        if not (np.isfinite(speed) and speed > 0):
+            raise ValueError(f"Attack.ball: speed must be > 0 m/s, got {speed}")
+        if not (np.isfinite(radius) and radius > 0):
+            raise ValueError(f"Attack.ball: radius must be > 0 m, got {radius}")
+        if not (fps > 0):
+            raise ValueError(f"Attack.ball: fps must be > 0, got {fps}")
+        d = tg - o
+        dist = float(np.linalg.norm(d))
+        if dist < 1e-6:
+            raise ValueError("Attack.ball: origin and target coincide")
+        t_hit = dist / speed
+        T = duration if duration is not None else (dist + past) / speed
+        ts = np.arange(0.0, T + 1e-9, 1.0 / fps)
+        if gravity:
+            g = np.array([0.0, -9.81, 0.0])
+            v0 = (d - 0.5 * g * t_hit ** 2) / t_hit
+            pos = o + ts[:, None] * v0 + 0.5 * g * ts[:, None] ** 2
+        else:
+            pos = o + ts[:, None] * (d / t_hit)
+        rows = np.column_stack([pos, np.full(len(ts), radius), ts + t0])
+        return cls(rows, name="ball")
+
+    @classmethod
+    def from_clip(cls, motion_set, attack_annotation, attacker_transform=(0.0, 0.0, 0.0),
+                  radius=0.06, t0=0.0, joints=None):
+        """A real punch: the striking joints' spheres over an annotated attack range.
+
+        ``attack_annotation`` is an attack action of ``motion_set`` (or its
+        index among the set's attacks); ``attacker_transform`` ``(x, z, yaw)``
+        places the attacker in the world: its root's ground projection at the
+        range's first frame goes to ``(x, z)``, facing ``yaw`` (yaw 0 faces +Z).  Sphere times start
+        at ``t0`` at the range's first frame.
+        """
+        acts = list(motion_set.actions("attack"))
+        if isinstance(attack_annotation, (int, np.integer)):
+            if not 0 <= attack_annotation < len(acts):
+                raise ValueError(f"Attack.from_clip: attack index {attack_annotation} out of "
+                                 f"range (the set has {len(acts)} attacks)")
+            attack_annotation = acts[int(attack_annotation)]
+        a = attack_annotation
+        clip = motion_set.clip(a.clip)
+        names = list(joints or a.joints)
+        idx = [clip.skeleton.index(n) for n in names]
+        f0 = int(np.floor(a.start * clip.fps))
+        f1 = min(clip.n_frames - 1, int(np.ceil(a.end * clip.fps)))
+        pos = clip.positions()[f0:f1 + 1][:, idx]          # (F, k, 3), clip world frame
+        # in the attacker's ground frame at the range's first frame (root under the
+        # origin, facing +Z), then placed in the world by attacker_transform
+        g0 = ground_frames(clip.root_pos[f0:f0 + 1], clip.rotations[f0:f0 + 1, 0])[0]
+        local = T2.apply_points(T2.invert(g0), pos)
+        pos = T2.apply_points(np.asarray(attacker_transform, np.float64), local)
+        F, k = pos.shape[:2]
+        ts = t0 + np.arange(F) / clip.fps
+        rows = np.concatenate([pos.reshape(-1, 3), np.full((F * k, 1), radius),
+                               np.repeat(ts, k)[:, None]], axis=1)
+        return cls(rows, name=f"{a.subtype} {a.clip} {a.start:.2f}s")
+
+
+# --------------------------------------------------------------------------- sets
 def random_balls(n, seed=0, targets=None, distance=(3.0, 5.0), height=(1.0, 2.0),
                  speed=(6.0, 12.0), radius=0.1, fps=60, centre=(0.0, 0.0)):
     """``n`` seeded balls from ``distance`` metres away at ``height`` m, ``speed`` m/s.
@@ -55,10 +259,7 @@ class AttackBatch:
     """
 
     def __init__(self, spheres, counts=None, name: str = "attacks"):
-        s = np.asarray(spheres)
-        if s.dtype == object or not (np.issubdtype(s.dtype, np.floating)
-                                     or np.issubdtype(s.dtype, np.integer)):
-            raise ValueError(f"{name}.spheres: dtype must be numeric, got {s.dtype}")
+        s = _numeric(spheres, f"{name}.spheres")
         if s.ndim != 3 or s.shape[2] != 5:
             raise ValueError(f"{name}.spheres: shape must be (N, Kmax, 5), got {s.shape}")
         N, Kmax = s.shape[:2]
@@ -68,26 +269,8 @@ class AttackBatch:
         bad = np.nonzero((c < 1) | (c > Kmax))[0]
         if bad.size:
             raise ValueError(f"{name}.counts[{bad[0]}] = {c[bad[0]]} must be in [1, {Kmax}]")
-        s = s.astype(np.float32)
         valid = np.arange(Kmax)[None, :] < c[:, None]                 # (N, Kmax)
-        fin = np.isfinite(s).all(axis=2) | ~valid
-        if not fin.all():
-            i, k = np.argwhere(~fin)[0]
-            col = int(np.argmax(~np.isfinite(s[i, k])))
-            raise ValueError(f"{name}[{i}][{k}].{'xyzrt'[col]} is not finite")
-        badr = valid & ~(s[..., 3] > 0)
-        if badr.any():
-            i, k = np.argwhere(badr)[0]
-            raise ValueError(f"{name}[{i}][{k}].r must be > 0, got {s[i, k, 3]}")
-        dec = (np.diff(s[..., 4], axis=1) < 0) & valid[:, 1:]
-        if dec.any():
-            i, k = np.argwhere(dec)[0]
-            raise ValueError(f"{name}[{i}][{k + 1}].t is before {name}[{i}][{k}].t: times must "
-                             "be non-decreasing")
-        neg = valid & (s[..., 4] < 0)
-        if neg.any():
-            i, k = np.argwhere(neg)[0]
-            raise ValueError(f"{name}[{i}][{k}].t is negative: times are seconds from the query")
+        s = _check_spheres(s, valid, lambda i, k: f"{name}[{i}][{k}]")
         self.spheres = np.where(valid[..., None], s, 0).astype(np.float32)
         self.counts = c.astype(np.int32)
 
@@ -120,7 +303,6 @@ class AttackBatch:
     @classmethod
     def load(cls, path) -> AttackBatch:
         """Read a file written by :meth:`save`; errors name the file and the field."""
-        import zipfile
         try:
             with np.load(path, allow_pickle=False) as z:
                 if "format" not in z or str(z["format"]) != "dodge-attacks/1":
@@ -200,7 +382,6 @@ class Sweep(AttackBatch):
 
 def is_sweep_file(path) -> bool:
     """Whether the attack file ``path`` holds a :class:`Sweep`'s parameters."""
-    import zipfile
     try:
         with np.load(path, allow_pickle=False) as z:
             return "sweep_azimuth" in z
@@ -292,8 +473,6 @@ def punches(motion_set, reach=0.1, t0=0.3, radius=0.06, joints=None, subtypes=No
         raise ValueError(f"punches: reach must be >= 0 m, got {reach}")
     if not (np.isfinite(t0) and t0 >= 0):
         raise ValueError(f"punches: t0 must be >= 0 s, got {t0}")
-    from . import transform2d as T2
-    from .graph.edges import ground_frames
     cx, cz = (float(c) for c in np.asarray(centre, np.float64).reshape(2))
     out = []
     for a in motion_set.actions("attack"):

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from dodge.attack import Attack
+from dodge.attacks import Attack
 from dodge.attacks import AttackBatch, Sweep, punches, sweep
 from dodge.coverage import (OUTCOMES, add_parser, coverage_from_results, coverage_table, outcomes,
                             standing_distance)

@@ -2,7 +2,7 @@
 
 Issue 8 (reliability), DESIGN.md §2 (an attack is ``(K, 5)`` = x, y, z, r, t).
 Game code builds attacks at run time, so the single-attack API
-(:func:`dodge.attack.validate_attack_array`, :class:`dodge.Attack`,
+(:func:`dodge.attacks.validate_attack_array`, :class:`dodge.Attack`,
 :meth:`dodge.Engine.dodge`) is swept with every kind of bad value at every
 index and column (NaN, infinities, values that overflow float32, zero and
 negative radii, times out of order, negative times, times beyond the search
@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from dodge.attack import Attack, validate_attack_array
+from dodge.attacks import Attack, validate_attack_array
 from tests.test_fuzz_bvh import LIMIT_S, Tally, time_limit
 from tests.test_threads import small_graph
 

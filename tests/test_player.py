@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dodge.attack import Attack
+from dodge.attacks import Attack
 from dodge.demo import random_queries
 from dodge.player import Player
 from dodge.search.engine import Engine

@@ -153,7 +153,7 @@ def test_engine_repr(engine, small_graph):
 
 def test_joint_position_is_the_pose_as_it_stands(engine, small_graph):
     """Engine.joint_position at a state = the synthesized motion's first frame there."""
-    from dodge.attack import Attack
+    from dodge.attacks import Attack
     st = engine.initial_state(transform=(0.4, -0.3, 0.7))
     head = engine.joint_position(st, "head")
     names = list(small_graph.skeleton.names)

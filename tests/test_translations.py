@@ -13,7 +13,7 @@ import json
 import numpy as np
 import pytest
 
-from dodge.attack import Attack
+from dodge.attacks import Attack
 from dodge.geometry.body import body_spheres
 from dodge.motion.bvh import load_bvh, write_bvh
 from dodge.motion.skeleton import Clip, Skeleton

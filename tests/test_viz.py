@@ -19,7 +19,7 @@ pytest.importorskip("matplotlib")
 
 import dodge.viz as V
 from dodge import transform2d as T2
-from dodge.attack import Attack
+from dodge.attacks import Attack
 from dodge.search.state import State
 
 

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from .. import transform2d as T2
-from ..attack import Attack, validate_attack_array
+from ..attacks import Attack, validate_attack_array
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from ..kernel_cache import compile_notice
 from .config import SearchConfig

@@ -118,7 +118,7 @@ def dodge_masks(graph, edge: int, attack=None, placement=None, window=None,
     if attack is None:
         sph = np.zeros((0, 5), np.float32)
     else:
-        from ..attack import validate_attack_array
+        from ..attacks import validate_attack_array
         sph = validate_attack_array(getattr(attack, "spheres", attack), "dodge_masks: attack")
     w32 = win.astype(np.float32)
     sel = sph[(sph[:, 4] >= w32[0]) & (sph[:, 4] <= w32[1])]
