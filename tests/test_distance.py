@@ -250,7 +250,7 @@ def test_local_minimum_reference_on_a_tiny_matrix():
 
 @pytest.mark.parametrize("n", [0, 1, 3])
 def test_both_local_minimum_kernels_equal_the_scan(n):
-    from dodge.graph import _distance_numba as nb
+    from dodge.backends import _distance_numba as nb
     rng = np.random.default_rng(n)
     D = rng.integers(0, 6, (23, 17)).astype(np.float32)  # many ties
     want = local_minima_slow(D, n)

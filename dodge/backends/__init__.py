@@ -9,14 +9,18 @@ index, then dispatches to the implementation.  Nothing here imports numba or
 pyopencl at import time: asking for a back end that cannot run raises
 :class:`dodge.errors.BackendUnavailable` with the reason.
 
-The three kernels (DESIGN.md §4 "Regions and slab masks", "Pruning", the Vd
-distance of "Evaluation"):
+The kernels (DESIGN.md §4 "Regions and slab masks", "Pruning", the Vd
+distance of "Evaluation", and "Motion graph" for the frame distance):
 
 * :meth:`Backend.rasterise` -- spheres → slab bitsets;
 * :meth:`Backend.pair_overlap` -- per (attack, candidate) pair, popcounts of
   attack ∩ body-always, attack ∩ avoid and of the attack mask, per slab;
 * :meth:`Backend.pair_min_distance` -- per pair, the minimum signed distance
-  between attack spheres and time-warped, interpolated body spheres.
+  between attack spheres and time-warped, interpolated body spheres;
+* :meth:`Backend.frame_distance` -- Kovar's frame distance of a block of
+  window pairs (the graph build's costly step).  Its inputs are checked and
+  prepared by :func:`dodge.graph.distance.frame_distance`, the public entry;
+  this registry is the only one (issue 13: the distance kept its own before).
 
 Thread safety: every back end may be called from several threads at once.
 The NumPy one holds no state; numba serialises its (internally parallel)
@@ -367,6 +371,27 @@ class Backend:
             if np.isnan(stop_below):
                 raise ValueError("pair_min_distance: stop_below is NaN")
         return self.impl.pair_min_distance(*args, stop_below=stop_below)
+
+
+    def frame_distance(self, block):
+        """Kovar frame distances (RMS metres) of one prepared block of window pairs.
+
+        Parameters
+        ----------
+        block : dodge.graph.distance._Prepared
+            Made (and its clips checked) by :func:`dodge.graph.distance.frame_distance`
+            or :meth:`dodge.graph.library.FrameLibrary.prepared`: float64
+            ``LA (MA, 2J)``, ``LY (MA, J)``, ``RX, RZ (2J, MB)``, ``RY (J, MB)``,
+            windowed ``mxa, mza, ca (NA,)`` and ``mxb, mzb, cb (NB,)``, ``wk (K,)``,
+            ``K``, ``inv_w`` and ``shape = (NA, NB)``.
+
+        Returns
+        -------
+        (NA, NB) float32, metres
+            The numpy reference is the specification; numba and OpenCL agree
+            with it to float32 rounding (``tests/test_distance.py``).
+        """
+        return self.impl.frame_distance(block)
 
 
 def _opencl_auto_device():

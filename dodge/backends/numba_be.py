@@ -31,6 +31,7 @@ import numpy as np
 from numba import config, njit, prange
 
 from ..geometry.masks import MaskTables
+from . import _distance_numba
 from .numpy_ref import mark_stopped
 
 __all__ = ["NumbaBackend"]
@@ -535,3 +536,10 @@ class NumbaBackend:
                dmin, tmin, bidx, aidx, bounds, blocks, SPHERE_BLOCK,
                -np.inf if stop_below is None else np.float64(stop_below))
         return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
+
+    def frame_distance(self, p) -> np.ndarray:
+        """Kovar frame distances of a prepared block (:class:`dodge.graph.distance._Prepared`):
+        BLAS cross sums + numba diagonal windowing, by strips
+        (:func:`dodge.backends._distance_numba.run`; it runs its own worker threads
+        and numba ``nogil`` calls, so it does not take the module lock)."""
+        return _distance_numba.run(p)

@@ -170,3 +170,23 @@ class NumpyBackend:
                     dmin[p], tmin[p], bidx[p], aidx[p] = dist[b], t, b, k
         return mark_stopped((dmin.astype(np.float32), tmin.astype(np.float32), bidx, aidx),
                             stop_below)
+
+    # ------------------------------------------------------------------ frame_distance
+    def frame_distance(self, p) -> np.ndarray:
+        """Kovar frame distances of a prepared block (:class:`dodge.graph.distance._Prepared`).
+
+        The specification: matrix products, then window sums along diagonals,
+        then the closed form (see :mod:`dodge.graph.distance`); ``p.shape``
+        float32 RMS metres.
+        """
+        NA, NB = p.shape
+        Sxx, Sxz, Syy = p.LA @ p.RX, p.LA @ p.RZ, p.LY @ p.RY
+        Wxx, Wxz, Wyy = np.zeros((NA, NB)), np.zeros((NA, NB)), np.zeros((NA, NB))
+        for k in range(p.K):  # sum along diagonals: frame pair (i+k, j+k) of window pair (i, j)
+            Wxx += p.wk[k] * Sxx[k:k + NA, k:k + NB]
+            Wxz += p.wk[k] * Sxz[k:k + NA, k:k + NB]
+            Wyy += p.wk[k] * Syy[k:k + NA, k:k + NB]
+        a = Wxx - (np.outer(p.mxa, p.mxb) + np.outer(p.mza, p.mzb)) * p.inv_w
+        b = Wxz - (np.outer(p.mxa, p.mzb) - np.outer(p.mza, p.mxb)) * p.inv_w
+        D = p.ca[:, None] + p.cb[None, :] - 2.0 * Wyy - 2.0 * np.sqrt(a * a + b * b)
+        return np.sqrt(np.maximum(D, 0.0) * p.inv_w).astype(np.float32)

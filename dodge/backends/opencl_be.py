@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import BackendUnavailable
 from ..geometry.masks import MaskTables
 from . import _opencl_runtime as R
 from .numpy_ref import mark_stopped
@@ -98,6 +99,10 @@ class OpenCLTuning:
 
 #: pairs per work-group of pair_overlap on a CPU device (see OpenCLTuning)
 PAIRS_PER_GROUP_CPU = 16
+#: frame distance: output rows per launch pair (bounds the float64 cross-sum buffers)
+DIST_STRIP = 1024
+#: frame distance: window pairs per work-item along a diagonal (framedist_window_roll)
+DIST_ROLL = 64
 
 #: body spheres per bounding block in pair_min_distance (consecutive spheres lie on one limb)
 SPHERE_BLOCK = 6
@@ -304,3 +309,67 @@ class OpenCLBackend:
         # the kernel stops a pair at its first distance below stop_below (exact otherwise);
         # the rule then reports every pair below it as such
         return mark_stopped((dmin, tmin, bidx, aidx), stop_below)
+
+    # ------------------------------------------------------------------ frame_distance
+    def frame_distance(self, p) -> np.ndarray:
+        """Kovar frame distances of a prepared block (:class:`dodge.graph.distance._Prepared`).
+
+        ``kernels/framedist.cl``: cross sums, then windowing + closed form, in
+        float64.  Uniform window weights roll the window sums along the
+        diagonals (``framedist_window_roll``, O(1) per pair); other weights sum
+        ``K`` terms per pair (``framedist_window``).  The device must support
+        fp64 (``cl_khr_fp64``); the programs are built without this back end's
+        region-kernel options (as before the distance joined this class).
+        """
+        cl = self.cl
+        rt = self.rt
+        dev = rt.device
+        if "cl_khr_fp64" not in dev.extensions:
+            raise BackendUnavailable(f"frame_distance: OpenCL device {dev.name.strip()!r} has "
+                                     "no fp64 (cl_khr_fp64), which the distance needs")
+        NA, NB = p.shape
+        out = np.empty((NA, NB), np.float32)
+        if NA == 0 or NB == 0:
+            return out
+        K, J = p.K, p.LY.shape[1]
+        MB = NB + K - 1
+        q = rt.queue()
+        cross = rt.kernel("framedist.cl", "framedist_cross")
+        window = rt.kernel("framedist.cl", "framedist_window")
+        roll = rt.kernel("framedist.cl", "framedist_window_roll")
+        uniform = bool(np.all(p.wk == p.wk[0]))
+        # frame-major features: A rows [wj x, wj z, wj y], B rows [x, z, y] (B's from RX, RY)
+        la = np.ascontiguousarray(np.concatenate([p.LA, p.LY], axis=1))
+        rb = np.ascontiguousarray(np.concatenate([p.RX, p.RY], axis=0).T)
+        mf = cl.mem_flags
+
+        def ro(a):  # a read-only copy on the device (own buffers: no host memory is shared)
+            return cl.Buffer(rt.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
+                             hostbuf=np.ascontiguousarray(a))
+
+        d_rb, d_wk = ro(rb), ro(p.wk)
+        d_b = [ro(v) for v in (p.mxb, p.mzb, p.cb)]
+        rows = min(NA, DIST_STRIP)
+        d_s = [cl.Buffer(rt.ctx, mf.READ_WRITE, (rows + K - 1) * MB * 8) for _ in range(3)]
+        d_out = cl.Buffer(rt.ctx, mf.WRITE_ONLY, rows * NB * 4)
+        i32, f64 = np.int32, np.float64
+        L0, L1 = 16, 4
+        for s in range(0, NA, DIST_STRIP):
+            e = min(NA, s + DIST_STRIP)
+            m = e - s + K - 1
+            d_la = ro(la[s:s + m])
+            d_a = [ro(v[s:e]) for v in (p.mxa, p.mza, p.ca)]
+            g = (-(-MB // L0) * L0, -(-m // L1) * L1)
+            cross(q, g, (L0, L1), i32(m), i32(MB), i32(J), d_la, d_rb, *d_s)
+            if uniform:  # O(1) per pair: rolling sums along the diagonals, DIST_ROLL rows each
+                n_diag = e - s + NB - 1
+                n_seg = -(-min(e - s, NB) // DIST_ROLL)  # segments along the longest diagonal
+                g = (-(-n_diag // L0) * L0, -(-n_seg // L1) * L1)
+                roll(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), i32(DIST_ROLL), *d_s,
+                     f64(p.wk[0]), *d_a, *d_b, f64(p.inv_w), d_out)
+            else:
+                g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
+                window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a,
+                       *d_b, f64(p.inv_w), d_out)
+            cl.enqueue_copy(q, out[s:e], d_out, is_blocking=True)
+        return out

@@ -157,7 +157,7 @@ def _refine(lib, boxes, h, n, cfg):
     if not np.all(lib.wk == lib.wk[0]) or cfg.backend == "numpy":
         return [tile_minima(lib, tuple(int(v) for v in b), n, cfg.threshold, cfg.backend,
                             halo=h, mirror=False) for b in boxes]
-    from . import _distance_numba as nb
+    from ..backends import _distance_numba as nb
     B = boxes.shape[0]
     oi, oj = np.empty((B, _CAP), np.int64), np.empty((B, _CAP), np.int64)
     od, cnt = np.empty((B, _CAP), np.float32), np.zeros(B, np.int64)

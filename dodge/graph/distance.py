@@ -6,9 +6,11 @@ frames of one looks like a window of the other after the best rigid 2D
 alignment.  Computing that distance for every pair of windows is the costly
 part of the build, so it is written here as matrix products plus sums along
 diagonals, with one NumPy reference (the specification), a numba back end
-(BLAS products, numba diagonal sums; ``_distance_numba.py``) and an OpenCL
-one (``kernels/framedist.cl``), chosen by name through :data:`BACKENDS`
-(DESIGN.md §5).
+(BLAS products, numba diagonal sums; ``dodge/backends/_distance_numba.py``)
+and an OpenCL one (``kernels/framedist.cl``), chosen by name: they are the
+``frame_distance`` method of the back ends of :mod:`dodge.backends`, the one
+registry of every data-parallel step (DESIGN.md §5).  This module checks the
+inputs and prepares the blocks; :data:`BACKENDS` names the back ends.
 
 The distance
 ------------
@@ -51,11 +53,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import BackendUnavailable
+from .. import backends as _backends
 
 __all__ = [
     "BACKENDS",
     "available_backends",
+    "block_distance",
     "frame_distance",
     "kovar_align",
     "pair_distance",
@@ -313,101 +316,19 @@ def _window_terms(ft, wk, s0, s1, W):
     return Mx, Mz, N - (Mx * Mx + Mz * Mz) / W
 
 
-def _numpy_backend(p: _Prepared) -> np.ndarray:
-    """Reference: matrix products, then window sums along diagonals, then the closed form."""
-    NA, NB = p.shape
-    Sxx, Sxz, Syy = p.LA @ p.RX, p.LA @ p.RZ, p.LY @ p.RY
-    Wxx, Wxz, Wyy = np.zeros((NA, NB)), np.zeros((NA, NB)), np.zeros((NA, NB))
-    for k in range(p.K):  # sum along diagonals: frame pair (i+k, j+k) of window pair (i, j)
-        Wxx += p.wk[k] * Sxx[k:k + NA, k:k + NB]
-        Wxz += p.wk[k] * Sxz[k:k + NA, k:k + NB]
-        Wyy += p.wk[k] * Syy[k:k + NA, k:k + NB]
-    a = Wxx - (np.outer(p.mxa, p.mxb) + np.outer(p.mza, p.mzb)) * p.inv_w
-    b = Wxz - (np.outer(p.mxa, p.mzb) - np.outer(p.mza, p.mxb)) * p.inv_w
-    D = p.ca[:, None] + p.cb[None, :] - 2.0 * Wyy - 2.0 * np.sqrt(a * a + b * b)
-    return np.sqrt(np.maximum(D, 0.0) * p.inv_w).astype(np.float32)
+#: Names of the frame-distance back ends: those of :data:`dodge.backends.BACKENDS`
+#: (every one is checked against ``"numpy"``, the specification, in
+#: ``tests/test_distance.py``).  Unlike ``get_backend`` there is no ``"auto"``.
+BACKENDS = tuple(_backends.BACKENDS)
 
 
-def _numba_backend(p: _Prepared) -> np.ndarray:
-    """numba: BLAS cross sums + numba diagonal windowing, by strips (``_distance_numba.run``)."""
-    from . import _distance_numba
-    return _distance_numba.run(p)
-
-
-def _opencl_backend(p: _Prepared) -> np.ndarray:
-    """OpenCL (``kernels/framedist.cl``): cross sums, then windowing + closed form, float64.
-
-    Uniform window weights roll the window sums along the diagonals
-    (``framedist_window_roll``, O(1) per pair); other weights sum ``K``
-    terms per pair (``framedist_window``).
-
-    The device is :func:`dodge.backends._opencl_runtime.pick_device` (first GPU,
-    else CPU; ``$DODGE_OPENCL_DEVICE`` to choose); it must support fp64.
-    """
-    from ..backends import _opencl_runtime as R
-    cl = R.import_cl()
-    dev = R.pick_device()
-    rt = _OCL.get(dev.int_ptr)
-    if rt is None:
-        if "cl_khr_fp64" not in dev.extensions:
-            raise BackendUnavailable(f"frame_distance: OpenCL device {dev.name.strip()!r} has "
-                                     "no fp64 (cl_khr_fp64), which the distance needs")
-        rt = _OCL[dev.int_ptr] = R.Runtime(dev)
-    NA, NB = p.shape
-    out = np.empty((NA, NB), np.float32)
-    if NA == 0 or NB == 0:
-        return out
-    K, J = p.K, p.LY.shape[1]
-    MB = NB + K - 1
-    q = rt.queue()
-    cross = rt.kernel("framedist.cl", "framedist_cross")
-    window = rt.kernel("framedist.cl", "framedist_window")
-    roll = rt.kernel("framedist.cl", "framedist_window_roll")
-    uniform = bool(np.all(p.wk == p.wk[0]))
-    # frame-major features: A rows [wj x, wj z, wj y], B rows [x, z, y] (B's from RX, RY)
-    la = np.ascontiguousarray(np.concatenate([p.LA, p.LY], axis=1))
-    rb = np.ascontiguousarray(np.concatenate([p.RX, p.RY], axis=0).T)
-    mf = cl.mem_flags
-
-    def ro(a):  # a read-only copy on the device (own buffers: no host memory is shared)
-        return cl.Buffer(rt.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-
-    d_rb, d_wk = ro(rb), ro(p.wk)
-    d_b = [ro(v) for v in (p.mxb, p.mzb, p.cb)]
-    rows = min(NA, _OCL_STRIP)
-    d_s = [cl.Buffer(rt.ctx, mf.READ_WRITE, (rows + K - 1) * MB * 8) for _ in range(3)]
-    d_out = cl.Buffer(rt.ctx, mf.WRITE_ONLY, rows * NB * 4)
-    i32, f64 = np.int32, np.float64
-    L0, L1 = 16, 4
-    for s in range(0, NA, _OCL_STRIP):
-        e = min(NA, s + _OCL_STRIP)
-        m = e - s + K - 1
-        d_la = ro(la[s:s + m])
-        d_a = [ro(v[s:e]) for v in (p.mxa, p.mza, p.ca)]
-        g = (-(-MB // L0) * L0, -(-m // L1) * L1)
-        cross(q, g, (L0, L1), i32(m), i32(MB), i32(J), d_la, d_rb, *d_s)
-        if uniform:  # O(1) per pair: rolling sums along the diagonals, _OCL_ROLL rows each
-            n_diag = e - s + NB - 1
-            n_seg = -(-min(e - s, NB) // _OCL_ROLL)  # segments along the longest diagonal
-            g = (-(-n_diag // L0) * L0, -(-n_seg // L1) * L1)
-            roll(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), i32(_OCL_ROLL), *d_s,
-                 f64(p.wk[0]), *d_a, *d_b, f64(p.inv_w), d_out)
-        else:
-            g = (-(-NB // L0) * L0, -(-(e - s) // L1) * L1)
-            window(q, g, (L0, L1), i32(e - s), i32(NB), i32(K), i32(MB), *d_s, d_wk, *d_a,
-                   *d_b, f64(p.inv_w), d_out)
-        cl.enqueue_copy(q, out[s:e], d_out, is_blocking=True)
-    return out
-
-
-_OCL: dict = {}     # device -> Runtime (context + program cache)
-_OCL_STRIP = 1024   # output rows per launch pair: bounds the float64 cross-sum buffers
-_OCL_ROLL = 64      # window pairs per work-item along a diagonal (framedist_window_roll)
-
-
-#: Back end name -> function of a prepared block; every one is checked
-#: against ``"numpy"`` (the specification) in ``tests/test_distance.py``.
-BACKENDS = {"numpy": _numpy_backend, "numba": _numba_backend, "opencl": _opencl_backend}
+def block_distance(p: _Prepared, backend: str = "numpy") -> np.ndarray:
+    """Distances of a prepared block on back end ``backend`` (a :data:`BACKENDS` name),
+    through :meth:`dodge.backends.Backend.frame_distance`."""
+    if backend not in BACKENDS:
+        raise ValueError(f"frame_distance: unknown backend {backend!r}; "
+                         f"known: {available_backends()}")
+    return _backends.get_backend(backend).frame_distance(p)
 
 
 def available_backends() -> list:
@@ -458,4 +379,4 @@ def frame_distance(A, B, wj=None, wk=None, K=None, backend: str = "numpy",
     A, B, wj, wk, K = _check_inputs(A, B, wj, wk, K)
     rows = _check_range(rows, A.shape[0] - K + 1, "rows")
     cols = _check_range(cols, B.shape[0] - K + 1, "cols")
-    return BACKENDS[backend](_Prepared(A, B, wj, wk, K, rows, cols))
+    return block_distance(_Prepared(A, B, wj, wk, K, rows, cols), backend)

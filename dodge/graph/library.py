@@ -44,8 +44,8 @@ import time
 
 import numpy as np
 
-from . import _distance_numba as nb
-from .distance import BACKENDS, _Prepared, _window_terms
+from ..backends import _distance_numba as nb
+from .distance import _frame_terms, _Prepared, _window_terms, block_distance
 
 __all__ = ["FrameLibrary", "tile_minima", "tiles"]
 
@@ -172,12 +172,11 @@ class FrameLibrary:
 
     def distance(self, rows, cols, backend="numba") -> np.ndarray:
         """Kovar distance (float32 RMS metres) of global windows ``rows x cols``."""
-        return BACKENDS[backend](self.prepared(rows, cols))
+        return block_distance(self.prepared(rows, cols), backend)
 
 
 def _clip_terms(X, wj):
     """``distance._frame_terms`` of one clip (centred on its own mean)."""
-    from .distance import _frame_terms
     return _frame_terms(X, wj)
 
 

@@ -352,7 +352,7 @@ def find_transitions_pairwise(positions_list, fps: float,
 
 def _block(A, B, same, r0, r1, c0, c1, NA, NB, n, K, wj, wk, cfg, oka, okb, st):
     """Local minima of one block; returns ``(i, j, dist)`` arrays or None."""
-    from . import _distance_numba as nb
+    from ..backends import _distance_numba as nb
     er0, er1 = max(0, r0 - n), min(NA, r1 + n)
     ec0, ec1 = max(0, c0 - n), min(NB, c1 + n)
     t = time.perf_counter()

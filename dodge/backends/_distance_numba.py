@@ -1,10 +1,15 @@
 """numba kernels of the Kovar frame distance matrix and its local minima.
 
-Why a separate module: :mod:`dodge.graph.distance` holds the specification
-(NumPy) and the input checks; this file holds only the compiled loops of the
-``"numba"`` back end (DESIGN.md §4 "Motion graph", §5) and of the local
-minimum search of :mod:`dodge.graph.transitions`, so that importing those
-modules compiles nothing.
+Why a separate module: :mod:`dodge.graph.distance` holds the input checks
+and prepares the blocks; :meth:`dodge.backends.numpy_ref.NumpyBackend.frame_distance`
+is the specification.  This file holds only the compiled loops of the
+``"numba"`` back end (:meth:`dodge.backends.numba_be.NumbaBackend.frame_distance`
+calls :func:`run`; DESIGN.md §4 "Motion graph", §5) and of the local minimum
+search of :mod:`dodge.graph.transitions`, so that importing those modules
+compiles nothing.  It lives in :mod:`dodge.backends` (it was
+``dodge/graph/_distance_numba.py``) so that the frame distance has the one
+back-end registry of the region kernels, and the back ends import nothing of
+the graph layer above them (issue 13).
 
 The frame pair cross sums are matrix products and stay with BLAS (NumPy):
 hand-written numba loops were 8x slower per core here.  What numba does is
@@ -320,7 +325,7 @@ _BLAS_LOCAL = None
 
 
 def run(p) -> np.ndarray:
-    """The ``"numba"`` back end on a ``distance._Prepared`` block ``p``; returns
+    """The ``"numba"`` back end on a ``dodge.graph.distance._Prepared`` block ``p``; returns
     ``p.shape`` float32 RMS metres.
 
     The rows are cut into one contiguous range per worker thread
