@@ -37,6 +37,7 @@ import numpy as np
 
 from ..geometry.masks import MaskConfig
 from ..errors import BackendUnavailable
+from . import _opencl_runtime as R
 
 __all__ = ["BACKENDS", "Backend", "BackendUnavailable", "available_backends", "get_backend"]
 
@@ -398,14 +399,12 @@ def _opencl_auto_device():
     """``(device, "")`` the automatic choice (a probed device, environment ignored), or
     ``(None, reason)`` when OpenCL cannot run or no device passes the probe."""
     try:
-        from . import _opencl_runtime as R
         return R.pick_device(None, use_env=False), ""
     except BackendUnavailable as exc:
         return None, str(exc)
 
 
 def _is_gpu(dev) -> bool:
-    from . import _opencl_runtime as R
     cl = R.import_cl()
     return bool(dev.type & (cl.device_type.GPU | cl.device_type.ACCELERATOR))
 

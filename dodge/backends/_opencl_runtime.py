@@ -43,6 +43,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._atomic import atomic_open
 from .._paths import kernel_dir, kernel_source
 from ..errors import BackendUnavailable
 
@@ -157,7 +158,6 @@ def _read_cache(path: Path) -> dict:
 
 
 def _write_cache(path: Path, key: str, res: ProbeResult) -> None:
-    from .._atomic import atomic_open
     try:
         data = _read_cache(path)
         data[key] = {"ok": res.ok, "reason": res.reason}

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..motion.skeleton import forward_kinematics, rest_skeleton
+
 DEFAULT_RADII = {
     "head": 0.11, "neck": 0.06, "torso": 0.14, "pelvis": 0.12, "shoulder": 0.06,
     "upper_arm": 0.06, "forearm": 0.05, "hand": 0.05,
@@ -108,7 +110,6 @@ def sphere_layout(skeleton, model: BodyModel | None = None, translations=None) -
     With per-joint ``translations (F, J, 3)`` metres (6-channel rigs) the bone
     lengths are their medians (:func:`dodge.motion.skeleton.rest_skeleton`).
     """
-    from ..motion.skeleton import rest_skeleton
     model = model or BodyModel()
     skeleton = rest_skeleton(skeleton, translations)
     J = skeleton.n_joints
@@ -182,7 +183,6 @@ def body_spheres(skeleton, root_pos, rotations, layout: SphereLayout | None = No
     ``translations (F, J, 3)`` metres, parent frames, or None: per-joint
     translations replacing the offsets (:class:`dodge.motion.Clip`).
     """
-    from ..motion.skeleton import forward_kinematics
     model = model or BodyModel()
     layout = layout or sphere_layout(skeleton, model, translations)
     pos, _, sites = forward_kinematics(skeleton, root_pos, rotations, translations,

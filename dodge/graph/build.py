@@ -17,6 +17,7 @@ import numpy as np
 from .. import transform2d as T2
 from ..geometry.masks import MaskConfig
 from ..motion.annotations import NO_DODGES
+from ..motion.skeleton import forward_kinematics
 from ..motion.units import check_units
 from . import edges as EG
 from .config import GraphConfig
@@ -24,6 +25,7 @@ from .model import MotionGraph
 from .prune import choose_component
 from .regions import attach_regions
 from .speed import TRANSITION, edge_flags_of, frame_speed_flags
+from .transitions import TransitionConfig, find_transitions
 
 __all__ = ["build_graph"]
 
@@ -138,8 +140,6 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         Pruned as ``config.prune`` says; ``graph.summary()`` and
         ``graph.lost_actions()`` report what was kept.
     """
-    from .transitions import TransitionConfig, find_transitions
-
     cfg = config or GraphConfig()
     prog = _Progress(progress)
     clips = list(motion_set.clips)
@@ -301,7 +301,6 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
 
     # 5. speed flags: per frame, over windows of the source motion (clip edges: the
     # source clip, so a split never changes them; transitions: their own frames)
-    from ..motion.skeleton import forward_kinematics
     eff = [skel.index(n) for n in cfg.end_effectors if skel.has(n)]
     if not eff:
         eff = [j for j in range(skel.n_joints) if not skel.children(j)]

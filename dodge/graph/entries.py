@@ -53,6 +53,7 @@ import numba as nb
 import numpy as np
 
 from .. import transform2d as T2
+from .config import GraphConfig
 
 __all__ = ["attach_entries", "has_entries", "calm_frames", "next_edges"]
 
@@ -353,7 +354,6 @@ def attach_entries(graph, config=None) -> dict:
     ``config``: a :class:`~dodge.graph.config.GraphConfig` (default: the
     graph's own build settings, else the defaults).  Returns statistics.
     """
-    from .config import GraphConfig
     if config is None:
         d = dict(graph.meta.get("config") or {})
         fields = GraphConfig.__dataclass_fields__

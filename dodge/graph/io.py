@@ -26,6 +26,7 @@ from tokenize import TokenError
 
 import numpy as np
 
+from .. import __version__
 from .._atomic import atomic_open
 from ..errors import GraphFileError
 from ..motion.skeleton import Skeleton
@@ -85,7 +86,6 @@ def _jsonable(o):
 def save_graph(graph: MotionGraph, path) -> None:
     """Write ``graph`` to ``path`` atomically (temp file + ``os.replace``)."""
     path = Path(path)
-    from .. import __version__
     header = dict(format=FORMAT, version=VERSION, writer=f"dodge {__version__}", fps=graph.fps,
                   skeleton=_skeleton_dict(graph.skeleton), clip_names=graph.clip_names,
                   actions=_jsonable(graph.actions), meta=_jsonable(graph.meta),

@@ -47,6 +47,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import transform2d as T2
+from ..geometry.body import BodyModel
+from ..geometry.masks import MaskConfig
 from ..motion.skeleton import Clip, Skeleton, forward_kinematics
 from . import edges as EG
 
@@ -105,13 +107,11 @@ class MotionGraph:
 
     def mask_config(self):
         """The :class:`~dodge.geometry.masks.MaskConfig` the saved masks use."""
-        from ..geometry.masks import MaskConfig
         mc = self.meta.get("regions", {}).get("mask_config")
         return MaskConfig(**mc) if mc else MaskConfig()
 
     def body_model(self):
         """The :class:`~dodge.geometry.body.BodyModel` of the saved body spheres."""
-        from ..geometry.body import BodyModel
         bm = self.meta.get("regions", {}).get("body_model")
         return BodyModel(**bm) if bm else BodyModel()
 

@@ -11,7 +11,8 @@ import numpy as np
 
 from .. import transform2d as T2
 from ..motion import quat as Q
-from ..motion.skeleton import Clip
+from ..motion.skeleton import Clip, forward_kinematics
+from .reactive import BLEND_MARGIN
 
 
 def sample_segments(graph, seg, times, with_translations=False):
@@ -60,7 +61,6 @@ _FEET = ("LeftFoot", "RightFoot", "LeftAnkle", "RightAnkle", "lfoot", "rfoot")
 
 def _plant_support_foot(graph, cont, t_e, wa, pose_a, pose_b, pose_c):
     """The blended root ``(T, 3)`` moved horizontally so the support foot stays put."""
-    from ..motion.skeleton import forward_kinematics
     sk = graph.skeleton
     feet = [sk.index(n) for n in _FEET if sk.has(n)][:2]
     if not feet:
@@ -71,7 +71,6 @@ def _plant_support_foot(graph, cont, t_e, wa, pose_a, pose_b, pose_c):
     fa = forward_kinematics(sk, *pose_a)[0][:, f]
     fb = forward_kinematics(sk, *pose_b)[0][:, f]
     fc = forward_kinematics(sk, *pose_c)[0][:, f]
-    from .reactive import BLEND_MARGIN
     want = wa[:, None] * fa + (1 - wa)[:, None] * fb
     d = np.stack([want[:, 0] - fc[:, 0], want[:, 2] - fc[:, 2]], axis=-1)
     n = np.linalg.norm(d, axis=-1, keepdims=True)
