@@ -4,7 +4,8 @@ Every numba kernel of dodge is ``@njit(cache=True)``, so numba compiles it
 once and keeps the machine code in its persistent cache: ``$NUMBA_CACHE_DIR``
 when set, else ``__pycache__`` beside the sources, or numba's per-user cache
 folder where the package is read-only (numba's rules, not ours).  A first
-``Engine()`` on an empty cache takes about 20 s; later processes load the
+``Engine()`` on an empty cache takes a while (``docs/design-choices.md``,
+"Region engine", has the figure); later processes load the
 compiled code in well under a second.
 
 What this module adds is the notice: :func:`compile_notice` prints

@@ -103,12 +103,16 @@ def test_real_dodge_edges_rasterise_identically(boxing_graph, backend):
 
 def test_build_graph_passes_its_region_settings_on(synthetic_set):
     """build_graph's body_model / mask_config reach the region data (issue 13's mend)."""
+    from dodge.geometry.body import BodyModel
     from dodge.geometry.masks import MaskConfig
     from dodge.graph.build import build_graph
     from dodge.graph.config import GraphConfig
     mc = MaskConfig(res=64)
-    g = build_graph(synthetic_set, GraphConfig(entries=False), mask_config=mc)
+    bm = BodyModel(head_lift=0.2, radii={"head": 0.13})
+    g = build_graph(synthetic_set, GraphConfig(entries=False), mask_config=mc, body_model=bm)
     assert g.mask_config().res == 64
     assert g.arrays["mask_body"].shape[1:] == mc.mask_shape
+    assert g.body_model() == bm                   # the body model reached attach_regions too
+    assert g.meta["regions"]["body_model"]["head_lift"] == 0.2
     g2 = build_graph(synthetic_set, GraphConfig(entries=False), engine_config=mc)
     assert g2.mask_config().res == 64

@@ -12,7 +12,8 @@ back-end registry of the region kernels, and the back ends import nothing of
 the graph layer above them (issue 13).
 
 The frame pair cross sums are matrix products and stay with BLAS (NumPy):
-hand-written numba loops were 8x slower per core here.  What numba does is
+hand-written numba loops were much slower per core (the figure is in
+``docs/large-builds.md``, "How the transition scan works").  What numba does is
 the part BLAS cannot: the window sums along diagonals, fused with Kovar's
 closed form, and the neighbourhood minimum filter.
 """

@@ -67,8 +67,8 @@ class OpenCLTuning:
     work_group_size : int or None
         Work-items per group for all three kernels; ``None``: 1 on a CPU
         device (PoCL runs work-groups on its threads; larger groups only add
-        barrier overhead there: measured 5.3 µs/pair at 1, 9.9 at 8), 64 on
-        others.
+        barrier overhead there: figures in ``docs/design-choices.md``, "Region
+        engine"), 64 on others.
     sphere_chunk : int
         Spheres staged in local memory at a time (rasterise, pair_overlap).
     build_options : tuple of str

@@ -5,9 +5,9 @@ back ends measured in one run.  For box-1 + box-2 and for all three clips
 (box-3 retargeted onto box-1), each with and without mirroring, it prints
 the seconds of every build stage, and the frame distance matrix as
 nanoseconds per window pair for each distance back end.  It also times a
-30 s random walk.  Anchors measured on this machine kind (issue 3):
-fairmotion's build took 1,168 s for 4,435 frames; a straightforward NumPy
-per-pair Kovar distance about 590 ns per pair.
+30 s random walk.  The anchors it is compared with (fairmotion's build, a
+straightforward NumPy per-pair distance) are in ``docs/large-builds.md``,
+"Figures".
 """
 from __future__ import annotations
 
