@@ -241,7 +241,7 @@ def test_attack_file_bad_contents(attack_file, tmp_path):
         "negative radius": (dict(spheres=neg, counts=c, format=np.array("dodge-attacks/1")),
                             r"\[7\]\[0\]\.r must be > 0"),
         "times backwards": (dict(spheres=back, counts=c, format=np.array("dodge-attacks/1")),
-                            r"\[2\]\[1\]\.t is before"),
+                            r"\[2\]\[1\]\.t = -1(\.0)? is before .*\[2\]\[0\]\.t"),
         "count too large": (dict(spheres=s, counts=np.where(np.arange(len(c)) == 5, 99, c),
                                  format=np.array("dodge-attacks/1")), r"counts\[5\] = 99"),
         "float counts": (dict(spheres=s, counts=c.astype(float) + 0.5,
