@@ -53,7 +53,8 @@ TOP = 6
 #: an unrelated edit of the importer does not break the entry).  Each entry is work
 #: in progress on another branch and is removed when it lands.
 ALLOWED_TEMPORARILY = {
-    # dodge/search/engine.py:273 (in dodge_batch), `from ..distributed import merge`:
+    # dodge/search/engine.py, `from ..distributed import merge` in dodge_batch (one
+    # import at line 273 before main's batch-speed commits, two, at 282 and 309, after):
     # result merging moves into the search results module on branch `scale`
     # (issue 13, "one form end to end"), which drops this import; the integrator
     # removes this entry after merging (test_allowed_entries_are_still_needed

@@ -26,7 +26,7 @@ from .config import SearchConfig
 from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed,
                    grid_path_table)
 from .paths import PathTable, enumerate_paths
-from .prepare import prepare_batch
+from .prepare import Queries, as_queries, prepare_batch
 from .batch import SOURCES, BatchResult, evaluate_batch, finish, merge_rows
 from .reactive_eval import evaluate_reactive, search_reactive
 from .glance import batch_row
@@ -106,7 +106,7 @@ class Engine:
             fo=np.ascontiguousarray(a["frame_offsets"], np.int64),
             edge_end=self._edge_end, edge_next=np.ascontiguousarray(a["edge_next"], np.int64),
             runup_flags=a["runup_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
-            entry_k=a["entry_k"], entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
+            entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
             entry_dodge_edge=a["entry_dodge_edge"].astype(np.int64),
             runup_off=a["runup_offsets"].astype(np.int64),
             runup_edge=a["runup_edge"].astype(np.int64),
@@ -116,6 +116,11 @@ class Engine:
             chain_off=a["runup_chain_offsets"].astype(np.int64),
             chain_edge=a["runup_chain_edge"].astype(np.int64),
             dodge_t=self._dodge_t)
+        # the valid entries of every frame, CSR in dodge order (entry_k is mostly -1)
+        ek = np.asarray(a["entry_k"])
+        fr, dd = np.nonzero(ek >= 0)
+        self._rx.update(ek_off=np.searchsorted(fr, np.arange(ek.shape[0] + 1)).astype(np.int64),
+                        ek_d=dd.astype(np.int64), ek_k=ek[fr, dd].astype(np.int64))
 
     def warm_up(self) -> None:
         """Compile / build every kernel once (numba JIT, OpenCL programs) outside timings."""
@@ -148,7 +153,8 @@ class Engine:
         if self._has_grid:
             grid_candidates_batch(a, [q["node"]], [q["att"]], self.config.grid)
         if self.config.entries:
-            evaluate_reactive(self, [q], False, BatchResult.empty(1), np.arange(1))
+            evaluate_reactive(self, Queries.from_row(q), False, BatchResult.empty(1),
+                              np.arange(1))
 
     def __repr__(self) -> str:
         cfg = self.config
@@ -199,7 +205,7 @@ class Engine:
 
     def candidates(self, q, exhaustive=False):
         """``(PathTable, source)`` for a prepared query (:meth:`_candidates_batch` of one)."""
-        table, _, src = self._candidates_batch([q], exhaustive)
+        table, _, src = self._candidates_batch(as_queries(q), exhaustive)
         return table, SOURCES[int(src[0])]
 
     def enumerate(self, q) -> PathTable:
@@ -267,7 +273,10 @@ class Engine:
         if blk < 1:
             raise ValueError(f"dodge_batch: block must be >= 1, got {block}")
         _add_ms(ms, "prepare", t)
-        if n <= blk:
+        nthr = self._batch_threads(n)
+        if nthr > 1:
+            out = self._threaded(states, atts, exhaustive, ms, min(blk, -(-n // nthr)), nthr)
+        elif n <= blk:
             out = self._dodge_block(states, atts, exhaustive, ms, 0)
         else:
             from ..distributed import merge
@@ -275,6 +284,42 @@ class Engine:
                          for a in range(0, n, blk)])
         out.fps = self.fps                   # so that out[i] can tell the scaled edges
         return out
+
+    #: batches of at least this many queries run their blocks in parallel threads (numba
+    #: back end, one thread per numba thread, each with serial kernels); results do not
+    #: depend on it
+    thread_min = 256
+
+    def _batch_threads(self, n: int) -> int:
+        """How many threads :meth:`dodge_batch` uses for ``n`` queries (1: this one)."""
+        if n < self.thread_min or self.backend.name != "numba":
+            return 1
+        from ..backends.numba_be import in_serial_thread
+        if in_serial_thread():
+            return 1
+        import numba
+        return max(1, min(int(numba.get_num_threads()), -(-n // (self.thread_min // 2))))
+
+    def _threaded(self, states, atts, exhaustive, ms, size, nthr) -> BatchResult:
+        """Blocks of ``size`` queries in ``nthr`` threads (numba without the GIL, serial
+        kernels in each), merged in query order: the same result as one thread."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        from ..backends.numba_be import serial_here
+        from ..distributed import merge
+
+        def run(a):
+            sub = {}
+            with serial_here():
+                r = self._dodge_block(states[a:a + size], atts[a:a + size], exhaustive, sub, a)
+            return r, sub
+
+        with ThreadPoolExecutor(nthr) as ex:
+            parts = list(ex.map(run, range(0, len(states), size)))
+        for _, sub in parts:
+            for k, v in sub.items():
+                ms[k] = ms.get(k, 0.0) + v
+        return merge([r for r, _ in parts])
 
     def _dodge_block(self, states, atts, exhaustive, ms, first) -> BatchResult:
         """:meth:`dodge_batch` on one block; ``first``: its first query's index (messages).
@@ -306,7 +351,7 @@ class Engine:
         _add_ms(ms, "reactive", t)
         todo = np.arange(n) if exhaustive else np.nonzero(~out.found)[0]
         if todo.size and cfg.graph_fallback:
-            sub = self._graph_block([qs[i] for i in todo], exhaustive, ms)
+            sub = self._graph_block(qs.take(todo), exhaustive, ms)
             merge_rows(out, todo, sub)
         return finish(out)
 
@@ -332,7 +377,7 @@ class Engine:
                 qidx2 = np.repeat(np.arange(redo.size), [t_.n_paths for t_ in tabs])
                 for f in ("after_timing", "after_pruning", "evaluated", "safe"):
                     getattr(out, f)[redo] = 0
-                evaluate_batch(self, [qs[i] for i in redo], PathTable.concat(tabs), qidx2,
+                evaluate_batch(self, qs.take(redo), PathTable.concat(tabs), qidx2,
                                False, out, redo)
                 out.source[redo] = 1
         _add_ms(ms, "evaluation", t)
@@ -353,20 +398,19 @@ class Engine:
         if not exhaustive and cfg.use_grid and self._has_grid and n:
             if cfg.grid_timing:
                 a = self.graph.arrays
-                edge = np.fromiter((q["edge"] for q in qs), np.int64, n)
-                lead = np.fromiter((q["lead"] for q in qs), np.float64, n)
+                edge, lead = qs.edge, qs.lead
                 fl0 = a["edge_flags"][edge]
                 col = 1 if cfg.align == "arrival" else 0
                 ids, counts, _ = grid_candidates_timed(
-                    a, [q["node"] for q in qs], [q["att"] for q in qs], cfg.grid, self._gpaths,
+                    a, list(qs.node), qs.att_list(), cfg.grid, self._gpaths,
                     lead, np.where(fl0 & SPEEDUP_OK, lead, 0.0),
                     np.where(fl0 & SLOWDOWN_OK, lead, 0.0),
-                    np.fromiter((q["t_align"] for q in qs), np.float64, n),
+                    qs.t_align,
                     self._dodge_t[:, col], cfg.p_min, cfg.p_max, 0.5 / self.fps,
                     cfg.grid_cells)
             else:
-                ids, counts = grid_candidates_batch(self.graph.arrays, [q["node"] for q in qs],
-                                                    [q["att"] for q in qs], cfg.grid)
+                ids, counts = grid_candidates_batch(self.graph.arrays, list(qs.node),
+                                                    qs.att_list(), cfg.grid)
             if ids.size:
                 tables.append(self._gpaths.take(ids))
                 owners.append(np.repeat(np.arange(n), counts))
@@ -391,7 +435,8 @@ class Engine:
     def evaluate(self, q, table: PathTable, exhaustive=False) -> DodgeResult:
         """Stages 3–5 for one prepared query and a candidate table."""
         out = BatchResult.empty(1)
-        evaluate_batch(self, [q], table, np.zeros(table.n_paths, np.int64), exhaustive, out,
+        evaluate_batch(self, as_queries(q), table, np.zeros(table.n_paths, np.int64),
+                       exhaustive, out,
                        np.arange(1))
         return self.result(finish(out), 0)
 

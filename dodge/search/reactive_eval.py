@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba as nb
 import numpy as np
 
+from ..backends.numba_be import in_serial_thread
 from .batch import NO_PATH, NO_TIMING, BatchResult, evaluate_timelines, merge_rows
 from .reactive import enumerate_reactive
 
@@ -27,13 +28,10 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
     if nq == 0:
         return
     rx = engine._rx
-    q_edge = np.fromiter((q["edge"] for q in qs), np.int64, nq)
-    q_f0 = np.fromiter((q["f0"] for q in qs), np.float64, nq)
-    q_place = np.array([q["cur_place"] for q in qs], np.float64).reshape(nq, 4)
-    q_target = np.fromiter((q["t_align"] for q in qs), np.float64, nq)
-    atts = [q["att"] for q in qs]
-    att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int64)
-    att = np.ascontiguousarray(np.concatenate(atts), np.float64)
+    q_edge, q_f0, q_target = qs.edge, qs.f0, qs.t_align
+    q_place = np.ascontiguousarray(qs.cur_place, np.float64)
+    att_off = qs.att_off
+    att = np.ascontiguousarray(qs.att, np.float64)
     per = 0 if exhaustive else int(cfg.per_dodge)
     sh = np.asarray(cfg.align_shifts if shifts is None else shifts, np.float64)
 
@@ -42,14 +40,15 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
         return enumerate_reactive(
             q_edge[lo:hi], q_f0[lo:hi], q_place[lo:hi], q_target[lo:hi], att[a0:a1],
             att_off[lo:hi + 1] - a0, rx["fo"], rx["edge_end"], rx["edge_next"],
-            rx["runup_flags"], rx["frame_root"], rx["entry_k"], rx["entry_place"],
+            rx["runup_flags"], rx["frame_root"], rx["ek_off"], rx["ek_d"], rx["ek_k"],
+            rx["entry_place"],
             rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
             rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
             engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps,
             cfg.align == "arrival", per, engine.blend_s, engine._reach, cfg.clearance,
             engine._top, sh)
 
-    if nq >= PARALLEL_MIN and nb.get_num_threads() > 1:
+    if nq >= PARALLEL_MIN and nb.get_num_threads() > 1 and not in_serial_thread():
         # the enumeration is serial numba without the GIL: two halves in two threads,
         # concatenated in query order (the same arrays as one call)
         mid = nq // 2
@@ -63,7 +62,7 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
          dwin, dplace, end_t, path_off, path_edges, entry_seg) = enum(0, nq)
     out.candidates[rows] += np.bincount(cq, minlength=nq).astype(np.int32)
     out.t_align[rows] = q_target
-    out.w_node[rows] = np.array([q["w_node"] for q in qs]).reshape(-1, 3)
+    out.w_node[rows] = qs.w_node
     out.reason[rows] = NO_PATH
     keep = np.nonzero(blend_ok)[0]
     out.after_timing[rows] += np.bincount(cq[keep], minlength=nq).astype(np.int32)
@@ -108,6 +107,6 @@ def search_reactive(engine, qs, exhaustive, out: BatchResult) -> None:
     todo = np.nonzero(out.safe_dodges == 0)[0]
     if todo.size:
         sub = BatchResult.empty(todo.size)
-        evaluate_reactive(engine, [qs[i] for i in todo], False, sub, np.arange(todo.size),
+        evaluate_reactive(engine, qs.take(todo), False, sub, np.arange(todo.size),
                           shifts[1:])
         merge_rows(out, todo, sub)
