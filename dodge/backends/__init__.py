@@ -9,14 +9,18 @@ index, then dispatches to the implementation.  Nothing here imports numba or
 pyopencl at import time: asking for a back end that cannot run raises
 :class:`dodge.errors.BackendUnavailable` with the reason.
 
-The three kernels (DESIGN.md §4 "Regions and slab masks", "Pruning", the Vd
-distance of "Evaluation"):
+The kernels (DESIGN.md §4 "Regions and slab masks", "Pruning", the Vd
+distance of "Evaluation", and "Motion graph" for the frame distance):
 
 * :meth:`Backend.rasterise` -- spheres → slab bitsets;
 * :meth:`Backend.pair_overlap` -- per (attack, candidate) pair, popcounts of
   attack ∩ body-always, attack ∩ avoid and of the attack mask, per slab;
 * :meth:`Backend.pair_min_distance` -- per pair, the minimum signed distance
-  between attack spheres and time-warped, interpolated body spheres.
+  between attack spheres and time-warped, interpolated body spheres;
+* :meth:`Backend.frame_distance` -- Kovar's frame distance of a block of
+  window pairs (the graph build's costly step).  Its inputs are checked and
+  prepared by :func:`dodge.graph.distance.frame_distance`, the public entry;
+  this registry is the only one (issue 13: the distance kept its own before).
 
 Thread safety: every back end may be called from several threads at once.
 The NumPy one holds no state; numba serialises its (internally parallel)
@@ -31,8 +35,9 @@ import threading
 
 import numpy as np
 
-from ..engine.masks import MaskConfig
+from ..geometry.masks import MaskConfig
 from ..errors import BackendUnavailable
+from . import _opencl_runtime as R
 
 __all__ = ["BACKENDS", "Backend", "BackendUnavailable", "available_backends", "get_backend"]
 
@@ -142,7 +147,7 @@ def _index(fn, name, idx, n, what):
 
 def _check_cfg(cfg):
     if not isinstance(cfg, MaskConfig):
-        raise TypeError(f"cfg must be a dodge.engine.MaskConfig, got {type(cfg).__name__}")
+        raise TypeError(f"cfg must be a dodge.geometry.MaskConfig, got {type(cfg).__name__}")
 
 
 def _check_rasterise(spheres, set_offsets, placements):
@@ -256,14 +261,14 @@ class Backend:
         set_offsets : (S+1,) int32
             CSR: set ``k`` is ``spheres[set_offsets[k]:set_offsets[k+1]]``.
         placements : (S, 4) float32
-            ``(c, s, tx, tz)`` set frame → mask frame (see :mod:`dodge.engine.masks`).
+            ``(c, s, tx, tz)`` set frame → mask frame (see :mod:`dodge.geometry.masks`).
         cfg : MaskConfig, optional
             Mask geometry (default ``MaskConfig()``).
 
         Returns
         -------
         (S, n_slabs, W) uint32
-            Bitsets in the layout of :mod:`dodge.engine.masks`.
+            Bitsets in the layout of :mod:`dodge.geometry.masks`.
         """
         cfg = MaskConfig() if cfg is None else cfg
         _check_cfg(cfg)
@@ -383,18 +388,37 @@ class Backend:
         return self.impl.pair_min_distance(*args, stop_below=stop_below, caps=caps)
 
 
+    def frame_distance(self, block):
+        """Kovar frame distances (RMS metres) of one prepared block of window pairs.
+
+        Parameters
+        ----------
+        block : dodge.graph.distance._Prepared
+            Made (and its clips checked) by :func:`dodge.graph.distance.frame_distance`
+            or :meth:`dodge.graph.library.FrameLibrary.prepared`: float64
+            ``LA (MA, 2J)``, ``LY (MA, J)``, ``RX, RZ (2J, MB)``, ``RY (J, MB)``,
+            windowed ``mxa, mza, ca (NA,)`` and ``mxb, mzb, cb (NB,)``, ``wk (K,)``,
+            ``K``, ``inv_w`` and ``shape = (NA, NB)``.
+
+        Returns
+        -------
+        (NA, NB) float32, metres
+            The numpy reference is the specification; numba and OpenCL agree
+            with it to float32 rounding (``tests/test_distance.py``).
+        """
+        return self.impl.frame_distance(block)
+
+
 def _opencl_auto_device():
     """``(device, "")`` the automatic choice (a probed device, environment ignored), or
     ``(None, reason)`` when OpenCL cannot run or no device passes the probe."""
     try:
-        from . import _opencl_runtime as R
         return R.pick_device(None, use_env=False), ""
     except BackendUnavailable as exc:
         return None, str(exc)
 
 
 def _is_gpu(dev) -> bool:
-    from . import _opencl_runtime as R
     cl = R.import_cl()
     return bool(dev.type & (cl.device_type.GPU | cl.device_type.ACCELERATOR))
 

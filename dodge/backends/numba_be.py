@@ -30,7 +30,8 @@ import threading
 import numpy as np
 from numba import config, njit, prange
 
-from ..engine.masks import MaskTables
+from ..geometry.masks import MaskTables
+from . import _distance_numba
 from .numpy_ref import mark_capped, mark_stopped
 
 __all__ = ["NumbaBackend"]
@@ -63,7 +64,7 @@ else:
 
 @njit(cache=True, inline="always")
 def _cand(c, r, inv_pixel, offset, res):
-    """Conservative pixel range (float32), as :func:`dodge.engine.masks.candidate_range`."""
+    """Conservative pixel range (float32), as :func:`dodge.geometry.masks.candidate_range`."""
     marg = HALF + MARG * ((abs(c) + r) * inv_pixel + np.float32(res))
     lo = math.floor((c - r) * inv_pixel + offset - marg)
     hi = math.ceil((c + r) * inv_pixel + offset + marg)
@@ -643,3 +644,10 @@ class NumbaBackend:
                 SPHERE_BLOCK, -np.inf if stop_below is None else np.float64(stop_below), caps,
                 edges)
         return mark_capped(mark_stopped((dmin, tmin, bidx, aidx), stop_below), caps)
+
+    def frame_distance(self, p) -> np.ndarray:
+        """Kovar frame distances of a prepared block (:class:`dodge.graph.distance._Prepared`):
+        BLAS cross sums + numba diagonal windowing, by strips
+        (:func:`dodge.backends._distance_numba.run`; it runs its own worker threads
+        and numba ``nogil`` calls, so it does not take the module lock)."""
+        return _distance_numba.run(p)
