@@ -52,15 +52,9 @@ TOP = 6
 #: Upward imports tolerated for now, as ``(importer, target)`` (no line number, so
 #: an unrelated edit of the importer does not break the entry).  Each entry is work
 #: in progress on another branch and is removed when it lands.
-ALLOWED_TEMPORARILY = {
-    # dodge/search/engine.py, `from ..distributed import merge` in dodge_batch (one
-    # import at line 273 before main's batch-speed commits, two, at 282 and 309, after):
-    # result merging moves into the search results module on branch `scale`
-    # (issue 13, "one form end to end"), which drops this import; the integrator
-    # removes this entry after merging (test_allowed_entries_are_still_needed
-    # then says so).
-    ("dodge.search.engine", "dodge.distributed"),
-}
+#: upward imports tolerated for now, as (importer, target) pairs (none: result merging
+#: moved into dodge/search/results.py, so dodge/search no longer imports dodge.distributed)
+ALLOWED_TEMPORARILY: set = set()
 
 
 def layer(mod: str) -> int:
