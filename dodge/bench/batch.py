@@ -142,7 +142,7 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", nargs="+", default=["default", "previous", "graph", "grid"],
                     choices=["default", "previous", "graph", "grid"],
                     help="search settings: 'default' (reactive entries), 'previous' (the "
-                         "default search without issue 13's distance bounds and threads), "
+                         "default search without the distance bounds and threads of blocks), "
                          "'graph' (the search through nodes: grid, full enumeration when all "
                          "of the grid's candidates fail) and 'grid' (the paper's: full "
                          "enumeration only when the grid has none)")
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     from ..search.config import SearchConfig
     # default: the reactive search; graph: the search through nodes as it was the default
     # before reactive entries; grid: the paper's grid settings
-    # previous: the default search as it ran before issue 13's batch work (every safe
+    # previous: the default search as it ran before the batch work of issue 13 (every safe
     # candidate's exact distance, one thread of blocks with the parallel kernels)
     configs = {"default": SearchConfig(), "previous": SearchConfig(bound=False),
                "graph": SearchConfig(entries=False),
@@ -234,6 +234,6 @@ def main(argv=None) -> int:
     print()
     for (cname, be), rate in best.items():
         print(f"best batch throughput, {cname} settings, {be}: {rate:,.0f} attacks/s")
-    print("(goal, issue 13: >= 50,000 attacks/s for batches of 10,000 with the default "
+    print("(goal: >= 50,000 attacks/s for batches of 10,000 with the default "
           "settings on numba, >= 20x the loop)")
     return 0
