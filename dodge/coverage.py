@@ -78,7 +78,7 @@ def standing_distance(engine, states, attacks, block: int = 4096) -> np.ndarray:
         raise ValueError(f"standing_distance: {len(states)} states but {len(atts)} attacks")
     out = np.empty(len(states))
     for a in range(0, len(states), block):
-        qs = prepare_batch(engine, states[a:a + block], atts[a:a + block])
+        qs = prepare_batch(engine.data, states[a:a + block], atts[a:a + block])
         out[a:a + len(qs)] = qs.d_now
     return out
 

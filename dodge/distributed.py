@@ -75,9 +75,9 @@ def worker_engine(graph_path, backend="numba", config=None):
 
 def _run_chunk(graph_path, backend, config, exhaustive, edge, time, transform, spheres, counts):
     from .attacks import AttackBatch
-    from .score import states_from_arrays
+    from .search.state import States
     eng = worker_engine(graph_path, backend, config)
-    states = states_from_arrays(edge, time, transform)
+    states = States(edge, time, transform)      # the arrays as they came, no State objects
     with eng._batch_lock:            # a worker with several threads runs chunks one by one
         r = eng.dodge_batch(states, AttackBatch(spheres, counts), exhaustive=exhaustive)
         _STATS["chunks"] += 1

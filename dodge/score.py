@@ -41,6 +41,7 @@ import numpy as np
 
 from ._atomic import atomic_open, atomic_write
 from .search.results import KINDS, PACKED_KEYS, REASONS, SOURCES, BatchResult, pack, unpack
+from .search.state import States
 
 RESULTS_FORMAT = "dodge-results/1"
 STATES_FORMAT = "dodge-states/1"
@@ -463,8 +464,7 @@ class LocalRunner:
         order; each chunk's queries are made just before it runs."""
         for i, (a, b) in enumerate(chunks):
             sa, ab, cols = queries.chunk(a, b)
-            r = self.engine.dodge_batch(states_from_arrays(**sa), ab,
-                                        exhaustive=self.exhaustive)
+            r = self.engine.dodge_batch(States.of(sa), ab, exhaustive=self.exhaustive)
             yield i, r, (sa, cols)
 
 

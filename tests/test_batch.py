@@ -97,3 +97,24 @@ def test_attack_batch_validation_and_io(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"junk")
     with pytest.raises(ValueError, match="junk.npz"):
         AttackBatch.load(tmp_path / "junk.npz")
+
+
+def test_states_as_arrays(boxing_graph, batch_queries):
+    """``dodge_batch`` takes States (arrays) as they are: the same result as a list of
+    State; bad arrays are refused naming the field and the row."""
+    from dodge.distributed import results_equal
+    from dodge.search.state import State, States
+    states, balls = batch_queries
+    eng = Engine(boxing_graph, backend="numba")
+    sa = States.of(states[:40])
+    assert len(sa) == 40 and sa[3] == states[3] and isinstance(sa[2:5], States)
+    assert results_equal(eng.dodge_batch(sa, balls[:40]), eng.dodge_batch(states[:40], balls[:40]))
+    assert States.of(dict(edge=sa.edge, time=sa.time, transform=sa.transform)).time is not None
+    with pytest.raises(ValueError, match=r"States.time\[1\]"):
+        States([0, 1], [0.0, -1.0], np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"transform\[0\]"):
+        States([0], [0.0], [[np.nan, 0, 0]])
+    with pytest.raises(ValueError, match="shape"):
+        States([0, 1], [0.0], np.zeros((2, 3)))
+    with pytest.raises(TypeError, match=r"states\[1\]"):
+        States.of([State(0), (0, 0.0)])

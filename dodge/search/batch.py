@@ -40,7 +40,7 @@ def query_arrays(qs, qidx):
             qs.t_align[qidx])
 
 
-def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, out: BatchResult,
+def evaluate_batch(sd, qs, table: PathTable, qidx: np.ndarray, exhaustive, out: BatchResult,
                    rows: np.ndarray):
     """Stages 3–5 for the candidates of queries ``rows`` (one launch per kernel).
 
@@ -48,8 +48,7 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     concatenated candidates and ``qidx`` the position in ``qs`` of each
     candidate.  Fills ``out[rows]``.
     """
-    cfg = engine.config
-    a = engine.graph.arrays
+    cfg = sd.config
     nq = len(qs)
     out.candidates[rows] = np.bincount(qidx, minlength=nq)
     out.t_align[rows] = qs.t_align
@@ -59,13 +58,13 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
         return
     col = 1 if cfg.align == "arrival" else 0
     lead, cur_edge, cur_f0, cur_place, target = query_arrays(qs, qidx)
-    fl0 = a["edge_flags"][cur_edge]
+    fl0 = sd.edge_flags[cur_edge]
     lead_up = np.where(fl0 & SPEEDUP_OK, lead, 0.0)
     lead_down = np.where(fl0 & SLOWDOWN_OK, lead, 0.0)
     is_dodge = table.dodge_edge >= 0
-    off = np.where(is_dodge, engine._dodge_t[np.maximum(table.dodge_edge, 0), col], np.nan)
+    off = np.where(is_dodge, sd.dodge_t[np.maximum(table.dodge_edge, 0), col], np.nan)
     p, code = TM.solve_p(lead, lead_up, lead_down, table.t_pre, table.s_up, table.s_down, off,
-                         target, cfg.p_min, cfg.p_max, 0.5 / engine.fps)
+                         target, cfg.p_min, cfg.p_max, 0.5 / sd.fps)
     keep = code == 0
     out.after_timing[rows] = np.bincount(qidx[keep], minlength=nq)
     has = out.candidates[rows] > 0
@@ -78,13 +77,13 @@ def evaluate_batch(engine, qs, table: PathTable, qidx: np.ndarray, exhaustive, o
     lead, cur_edge, cur_f0, cur_place = lead[ki], cur_edge[ki], cur_f0[ki], cur_place[ki]
     is_dodge = table.dodge_edge >= 0
     tl = TM.Timelines(*TM.build_timelines(
-        table.offsets, table.edges, p, engine.dur, a["edge_flags"], engine._edge_end, engine.fps,
-        cur_edge, cur_f0, lead, cur_place, engine._dodge_t, table.dodge_edge))
-    evaluate_timelines(engine, qs, qidx, p, table.dodge_edge, tl, table.offsets, table.edges,
+        table.offsets, table.edges, p, sd.dur, sd.edge_flags, sd.edge_end, sd.fps,
+        cur_edge, cur_f0, lead, cur_place, sd.dodge_t, table.dodge_edge))
+    evaluate_timelines(sd, qs, qidx, p, table.dodge_edge, tl, table.offsets, table.edges,
                        exhaustive, out, rows, prune=cfg.pruning and not exhaustive)
 
 
-def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_off, path_edges,
+def evaluate_timelines(sd, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_off, path_edges,
                        exhaustive, out: BatchResult, rows, entry_seg=None, entry_tau=None,
                        prune=None, alive=None):
     """Stages 4–5 and the choice for retimed candidates of queries ``rows``.
@@ -100,8 +99,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_o
     attack (default: unless ``exhaustive``).  ``alive (n,) bool``: candidates
     still in the running (default all).
     """
-    cfg = engine.config
-    a = engine.graph.arrays
+    cfg = sd.config
     nq = len(qs)
     col = 1 if cfg.align == "arrival" else 0
     n = len(p)
@@ -117,15 +115,15 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_o
     alive = np.ones(n, bool) if alive is None else np.array(alive, bool)
 
     def overlap(idx):
-        pm = a["edge_mask"][dodge_edge[idx]].astype(np.int32)
+        pm = sd.edge_mask[dodge_edge[idx]].astype(np.int32)
         pl = np.ascontiguousarray(inv_placement(dplace[idx]), np.float32)
         if cfg.prune == "whole":
             win = np.tile(np.array([-np.inf, np.inf], np.float32), (idx.size, 1))
         else:
             win = np.ascontiguousarray(dwin[idx], np.float32)
-        cnt = engine.backend.impl.pair_overlap(att32, att_off, engine._mask_body,
-                                               engine._mask_avoid, qidx[idx].astype(np.int32),
-                                               pm, pl, win, engine.tables)
+        cnt = sd.backend.impl.pair_overlap(att32, att_off, sd.mask_body,
+                                               sd.mask_avoid, qidx[idx].astype(np.int32),
+                                               pm, pl, win, sd.tables)
         avoid = cnt["avoid"].sum(axis=1)
         attk = cnt["attack"].sum(axis=1)
         Va[idx] = np.where(attk > 0, 1.0 - avoid / np.maximum(attk, 1), 1.0)
@@ -158,8 +156,8 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_o
             lens = seg_off[idx + 1] - seg_off[idx]
             sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
             sel = np.repeat(seg_off[idx] - sub_off[:-1], lens) + np.arange(sub_off[-1])
-        d, t, _, _ = engine.backend.impl.pair_min_distance(
-            att32, att_off, engine._spheres, engine._frame_off, sub_off, s_edge[sel],
+        d, t, _, _ = sd.backend.impl.pair_min_distance(
+            att32, att_off, sd.spheres, sd.frame_off, sub_off, s_edge[sel],
             s_t0[sel], s_f0[sel], s_rate[sel], s_place[sel], q32[idx], stop_below=stop,
             caps=caps)
         return d.astype(np.float64), t
@@ -173,9 +171,9 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_o
         md, tmin = distances(ii)
     safe = md >= cfg.clearance
     if not do_prune:
-        sd = ii[safe & is_dodge[ii]]
-        if sd.size:
-            overlap(sd)
+        sdi = ii[safe & is_dodge[ii]]
+        if sdi.size:
+            overlap(sdi)
     if bound and safe.any():
         _bound_distances(cfg, md, tmin, safe, Va[ii], (1.0 - p[ii]) ** 2, qidx[ii],
                          lambda j, caps: distances(ii[j], caps))
@@ -216,7 +214,7 @@ def evaluate_timelines(engine, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_o
     # chosen paths and timelines
     segs = dict(edge=seg_edge, t0=seg_t0, f0=seg_f0, rate=seg_rate, place=seg_place)
     out.set_chosen(r, bk, path_off, path_edges, seg_off, segs, end_t, entry_seg, entry_tau,
-                   engine.blend_s)
+                   sd.blend_s)
 
 
 #: candidates from which the distance stage bounds its work (below: one exact launch)

@@ -26,12 +26,13 @@ from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed
                    grid_path_table)
 from .paths import PathTable, enumerate_paths
 from ..errors import QueryError
+from .data import ReactiveData, SearchData
 from .prepare import Queries, as_queries, prepare_batch
 from .batch import SOURCES, BatchResult, evaluate_batch, merge_rows
 from .reactive_eval import evaluate_reactive, search_reactive
 from .glance import batch_row
 from .result import DodgeResult
-from .state import State, initial_state
+from .state import State, States, initial_state
 
 __all__ = ["Engine"]
 
@@ -84,6 +85,13 @@ class Engine:
         self._dodge_t = np.nan_to_num(a["edge_dodge_t"].astype(np.float64), nan=0.0)
         self._has_grid = "grid_cells" in a
         self._init_entries()
+        #: what every search stage reads (frozen; the stages never see the engine)
+        self.data = SearchData(
+            config=self.config, backend=self.backend, fps=self.fps, n_edges=graph.n_edges,
+            dur=self.dur, edge_end=self._edge_end, edge_flags=a["edge_flags"],
+            edge_dst=a["edge_dst"], edge_mask=a["edge_mask"], dodge_t=self._dodge_t,
+            spheres=self._spheres, frame_off=self._frame_off, mask_body=self._mask_body,
+            mask_avoid=self._mask_avoid, tables=self.tables, reactive=self._rx)
         self._gpaths = grid_path_table(a) if self._has_grid else None
         self._lock = threading.Lock()
         if warm_up:
@@ -94,6 +102,7 @@ class Engine:
         from ..graph.entries import attach_entries, has_entries
         from .reactive import body_reach
         self.blend_s = 0.0
+        self._rx = None
         if not self.config.entries:
             return
         g = self.graph
@@ -102,10 +111,15 @@ class Engine:
         a = g.arrays
         self.blend_s = float(g.meta.get("entries", {}).get("blend_frames", 6)) / self.fps
         self._reach, self._top = body_reach(g)
-        self._rx = dict(
+        # the valid entries of every frame, CSR in dodge order (entry_k is mostly -1)
+        ek = np.asarray(a["entry_k"])
+        fr, dd = np.nonzero(ek >= 0)
+        self._rx = ReactiveData(
             fo=np.ascontiguousarray(a["frame_offsets"], np.int64),
             edge_end=self._edge_end, edge_next=np.ascontiguousarray(a["edge_next"], np.int64),
             runup_flags=a["runup_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
+            ek_off=np.searchsorted(fr, np.arange(ek.shape[0] + 1)).astype(np.int64),
+            ek_d=dd.astype(np.int64), ek_k=ek[fr, dd].astype(np.int64),
             entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
             entry_dodge_edge=a["entry_dodge_edge"].astype(np.int64),
             runup_off=a["runup_offsets"].astype(np.int64),
@@ -115,12 +129,8 @@ class Engine:
             runup_place=np.ascontiguousarray(a["runup_place"], np.float64),
             chain_off=a["runup_chain_offsets"].astype(np.int64),
             chain_edge=a["runup_chain_edge"].astype(np.int64),
-            dodge_t=self._dodge_t)
-        # the valid entries of every frame, CSR in dodge order (entry_k is mostly -1)
-        ek = np.asarray(a["entry_k"])
-        fr, dd = np.nonzero(ek >= 0)
-        self._rx.update(ek_off=np.searchsorted(fr, np.arange(ek.shape[0] + 1)).astype(np.int64),
-                        ek_d=dd.astype(np.int64), ek_k=ek[fr, dd].astype(np.int64))
+            dodge_t=self._dodge_t, reach=float(self._reach), top=float(self._top),
+            blend_s=self.blend_s)
 
     def warm_up(self) -> None:
         """Compile / build every kernel once (numba JIT, OpenCL programs) outside timings."""
@@ -153,7 +163,7 @@ class Engine:
         if self._has_grid:
             grid_candidates_batch(a, [q["node"]], [q["att"]], self.config.grid)
         if self.config.entries:
-            evaluate_reactive(self, Queries.from_row(q), False, BatchResult.empty(1),
+            evaluate_reactive(self.data, Queries.from_row(q), False, BatchResult.empty(1),
                               np.arange(1))
 
     def __repr__(self) -> str:
@@ -199,7 +209,7 @@ class Engine:
         """Query set-up (stage 1) for one query: see :func:`dodge.search.prepare.prepare_batch`."""
         att = attack.spheres if isinstance(attack, Attack) else validate_attack_array(attack)
         try:
-            return prepare_batch(self, [state], [att])[0]
+            return prepare_batch(self.data, [state], [att])[0]
         except QueryError as e:
             raise ValueError(e.reason) from None
 
@@ -265,7 +275,7 @@ class Engine:
         ms = {} if _ms is None else _ms
         t = time.perf_counter()
         atts = _attack_rows(attacks)
-        states = list(states)
+        states = States.of(states)
         if len(states) != len(atts):
             raise ValueError(f"dodge_batch: {len(states)} states but {len(atts)} attacks")
         n = len(states)
@@ -332,7 +342,7 @@ class Engine:
         n = len(states)
         t = time.perf_counter()
         try:
-            qs = prepare_batch(self, states, atts)
+            qs = prepare_batch(self.data, states, atts)
         except QueryError as e:
             if n == 1 and first == 0:           # a single query: the reason alone
                 raise ValueError(e.reason) from None
@@ -342,7 +352,7 @@ class Engine:
             return self._graph_block(qs, exhaustive, ms)
         t = time.perf_counter()
         out = BatchResult.empty(n)
-        search_reactive(self, qs, exhaustive, out)
+        search_reactive(self.data, qs, exhaustive, out)
         out.source[:] = SOURCES.index("reactive")
         _add_ms(ms, "reactive", t)
         todo = np.arange(n) if exhaustive else np.nonzero(~out.found)[0]
@@ -361,7 +371,7 @@ class Engine:
         _add_ms(ms, "candidates", t)
         t = time.perf_counter()
         rows = np.arange(n)
-        evaluate_batch(self, qs, table, qidx, exhaustive, out, rows)
+        evaluate_batch(self.data, qs, table, qidx, exhaustive, out, rows)
         out.source[:] = src
         if cfg.fallback == "on_fail" and not exhaustive:
             redo = np.nonzero((src == 0) & ~out.found)[0]
@@ -373,7 +383,7 @@ class Engine:
                 qidx2 = np.repeat(np.arange(redo.size), [t_.n_paths for t_ in tabs])
                 for f in ("after_timing", "after_pruning", "evaluated", "safe"):
                     getattr(out, f)[redo] = 0
-                evaluate_batch(self, qs.take(redo), PathTable.concat(tabs), qidx2,
+                evaluate_batch(self.data, qs.take(redo), PathTable.concat(tabs), qidx2,
                                False, out, redo)
                 out.source[redo] = 1
         _add_ms(ms, "evaluation", t)
@@ -431,7 +441,7 @@ class Engine:
     def evaluate(self, q, table: PathTable, exhaustive=False) -> DodgeResult:
         """Stages 3–5 for one prepared query and a candidate table."""
         out = BatchResult.empty(1)
-        evaluate_batch(self, as_queries(q), table, np.zeros(table.n_paths, np.int64),
+        evaluate_batch(self.data, as_queries(q), table, np.zeros(table.n_paths, np.int64),
                        exhaustive, out,
                        np.arange(1))
         return self.result(out, 0)

@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import transform2d as T2
 from ..errors import QueryError
+from .state import States
 
 
 @nb.njit(cache=True, inline="always")
@@ -175,28 +176,25 @@ def as_queries(q) -> Queries:
     return q if isinstance(q, Queries) else Queries.from_row(q)
 
 
-def prepare_batch(engine, states, atts) -> "Queries":
+def prepare_batch(sd, states, atts) -> "Queries":
     """Prepared queries (:class:`Queries`) for ``states`` and validated ``(K, 5)`` attack
     arrays.
 
     Raises :class:`~dodge.errors.QueryError` (a ``ValueError``; ``.query`` is the index)
     for a state that does not fit the graph or an attack that starts beyond the horizon.
     """
-    g = engine.graph
-    a = g.arrays
-    cfg = engine.config
+    cfg = sd.config
     n = len(states)
     if n == 0:
         return Queries.empty()
-    edge = np.fromiter((s.edge for s in states), np.int64, n)
-    tim = np.fromiter((s.time for s in states), np.float64, n)
-    tr = np.array([s.transform for s in states], np.float64).reshape(n, 3)
-    bad = np.nonzero((edge < 0) | (edge >= g.n_edges))[0]
+    st = States.of(states)
+    edge, tim, tr = st.edge, st.time, st.transform
+    bad = np.nonzero((edge < 0) | (edge >= sd.n_edges))[0]
     if bad.size:
         i = int(bad[0])
         raise QueryError(i, f"State.edge = {edge[i]} is not an edge of the graph "
-                         f"(0..{g.n_edges - 1})")
-    dur = engine.dur[edge]
+                         f"(0..{sd.n_edges - 1})")
+    dur = sd.dur[edge]
     bad = np.nonzero(tim > dur + 1e-9)[0]
     if bad.size:
         i = int(bad[0])
@@ -212,20 +210,20 @@ def prepare_batch(engine, states, atts) -> "Queries":
         raise QueryError(i, f"attack[0].t = {first[i]:.3f} s is beyond the search "
                          f"horizon ({cfg.horizon} s): nothing to dodge yet")
     lead = np.maximum(0.0, dur - tim)
-    end = engine._edge_end[edge]
+    end = sd.edge_end[edge]
     w_node = T2.compose(tr, end)
     inv = T2.invert(w_node)
     qi = np.repeat(np.arange(n), counts)
     att[:, :3] = T2.apply_points(inv[qi], att[:, :3])
     cur_place = T2.to_placement(T2.invert(end)).astype(np.float64)      # (n, 4)
     # the body as it stands now, in the node frame
-    o = engine._frame_off
+    o = sd.frame_off
     nf = (o[edge + 1] - o[edge]).astype(np.float64)
-    f = np.clip(tim * engine.fps, 0.0, nf - 1)
+    f = np.clip(tim * sd.fps, 0.0, nf - 1)
     i0 = np.floor(f).astype(np.int64)
     i1 = np.minimum(i0 + 1, nf.astype(np.int64) - 1)
     w = (f - i0)[:, None, None]
-    sph = engine._spheres
+    sph = sd.spheres
     body = (1 - w) * sph[o[edge] + i0].astype(np.float64) + w * sph[o[edge] + i1]
     c, s = cur_place[:, 0:1], cur_place[:, 1:2]
     bx = c * body[..., 0] + s * body[..., 2] + cur_place[:, 2:3]
@@ -233,8 +231,8 @@ def prepare_batch(engine, states, atts) -> "Queries":
     body = np.stack([bx, body[..., 1], bz, body[..., 3]], axis=-1)
     kbest, dnow = _closest(att, att_off, np.ascontiguousarray(body))
     t_align = att[kbest, 4] if cfg.align == "arrival" else first
-    node = a["edge_dst"][edge]
-    f0 = tim * engine.fps
+    node = sd.edge_dst[edge]
+    f0 = tim * sd.fps
     return Queries(att=att, att_off=att_off.astype(np.int64), lead=lead, node=node.astype(np.int64),
                    edge=edge, f0=f0, cur_place=cur_place, t_align=np.asarray(t_align, np.float64),
                    w_node=w_node, d_now=np.asarray(dnow, np.float64))

@@ -20,16 +20,16 @@ from .reactive import enumerate_reactive
 from .timing import Timelines
 
 
-def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=None) -> None:
+def evaluate_reactive(sd, qs, exhaustive, out: BatchResult, rows, shifts=None) -> None:
     """Reactive candidates of prepared queries ``qs`` (rows ``rows`` of ``out``).
 
     ``shifts``: the alignment shifts to try (default ``config.align_shifts``).
     """
-    cfg = engine.config
+    cfg = sd.config
     nq = len(qs)
     if nq == 0:
         return
-    rx = engine._rx
+    rx = sd.reactive
     q_edge, q_f0, q_target = qs.edge, qs.f0, qs.t_align
     q_place = np.ascontiguousarray(qs.cur_place, np.float64)
     att_off = qs.att_off
@@ -41,14 +41,14 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
         a0, a1 = att_off[lo], att_off[hi]
         return enumerate_reactive(
             q_edge[lo:hi], q_f0[lo:hi], q_place[lo:hi], q_target[lo:hi], att[a0:a1],
-            att_off[lo:hi + 1] - a0, rx["fo"], rx["edge_end"], rx["edge_next"],
-            rx["runup_flags"], rx["frame_root"], rx["ek_off"], rx["ek_d"], rx["ek_k"],
-            rx["entry_place"],
-            rx["entry_dodge_edge"], rx["runup_off"], rx["runup_edge"], rx["runup_frame"],
-            rx["runup_k"], rx["runup_place"], rx["chain_off"], rx["chain_edge"], rx["dodge_t"],
-            engine.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / engine.fps,
-            cfg.align == "arrival", per, engine.blend_s, engine._reach, cfg.clearance,
-            engine._top, sh)
+            att_off[lo:hi + 1] - a0, rx.fo, rx.edge_end, rx.edge_next,
+            rx.runup_flags, rx.frame_root, rx.ek_off, rx.ek_d, rx.ek_k,
+            rx.entry_place,
+            rx.entry_dodge_edge, rx.runup_off, rx.runup_edge, rx.runup_frame,
+            rx.runup_k, rx.runup_place, rx.chain_off, rx.chain_edge, rx.dodge_t,
+            sd.fps, cfg.horizon, cfg.p_min, cfg.p_max, 0.5 / sd.fps,
+            cfg.align == "arrival", per, rx.blend_s, rx.reach, cfg.clearance,
+            rx.top, sh)
 
     if nq >= PARALLEL_MIN and nb.get_num_threads() > 1 and not in_serial_thread():
         # the enumeration is serial numba without the GIL: two halves in two threads,
@@ -71,7 +71,7 @@ def evaluate_reactive(engine, qs, exhaustive, out: BatchResult, rows, shifts=Non
     out.reason[rows[has]] = NO_TIMING
     if keep.size == 0:
         return
-    evaluate_timelines(engine, qs, cq, p, rc.dodge_edge, rc.timelines, rc.path_off,
+    evaluate_timelines(sd, qs, cq, p, rc.dodge_edge, rc.timelines, rc.path_off,
                        rc.path_edges, exhaustive, out, rows, entry_seg=rc.entry_seg,
                        entry_tau=rc.tau, prune=cfg.prune_entries and not exhaustive,
                        alive=blend_ok)
@@ -123,21 +123,21 @@ def _concat(parts):
     return tuple(out)
 
 
-def search_reactive(engine, qs, exhaustive, out: BatchResult) -> None:
+def search_reactive(sd, qs, exhaustive, out: BatchResult) -> None:
     """The reactive search of a block: every alignment shift at once when ``exhaustive``;
     else the unshifted alignment first, and the other shifts only for the queries it
     leaves without a safe dodge candidate (the better of the two kept, by V).  Whether
     the second round runs depends on safety and Va only, never on the weights."""
     n = len(qs)
     rows = np.arange(n)
-    shifts = tuple(engine.config.align_shifts)
+    shifts = tuple(sd.config.align_shifts)
     if exhaustive or len(shifts) < 2:
-        evaluate_reactive(engine, qs, exhaustive, out, rows)
+        evaluate_reactive(sd, qs, exhaustive, out, rows)
         return
-    evaluate_reactive(engine, qs, False, out, rows, shifts[:1])
+    evaluate_reactive(sd, qs, False, out, rows, shifts[:1])
     todo = np.nonzero(out.safe_dodges == 0)[0]
     if todo.size:
         sub = BatchResult.empty(todo.size)
-        evaluate_reactive(engine, qs.take(todo), False, sub, np.arange(todo.size),
+        evaluate_reactive(sd, qs.take(todo), False, sub, np.arange(todo.size),
                           shifts[1:])
         merge_rows(out, todo, sub)

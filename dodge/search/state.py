@@ -51,3 +51,75 @@ def initial_state(graph, edge: int | None = None, transform=(0.0, 0.0, 0.0)) -> 
         calm = np.nonzero((a["edge_dodge"] < 0) & (a["edge_attack"] < 0) & (a["edge_kind"] == 0))[0]
         edge = int(calm[0]) if calm.size else 0
     return State(int(edge), 0.0, tuple(transform))
+
+
+@dataclass(frozen=True)
+class States:
+    """Many states as arrays (struct of arrays): ``edge (n,) int64``, ``time (n,) float64``
+    seconds into each edge, ``transform (n, 3) float64`` world ``(x, z, yaw)`` of each
+    edge's local frame.  :meth:`Engine.dodge_batch <dodge.search.engine.Engine.dodge_batch>`
+    takes it as it is (or a sequence of :class:`State`); ``states[i]`` is a State,
+    ``states[a:b]`` and :meth:`take` are States again.
+    """
+
+    edge: np.ndarray
+    time: np.ndarray
+    transform: np.ndarray
+
+    def __post_init__(self):
+        e = np.asarray(self.edge)
+        t = np.asarray(self.time, np.float64).reshape(-1)
+        tr = np.asarray(self.transform, np.float64)
+        if e.dtype.kind not in "iu" and not (e.size == 0 or np.all(np.mod(e, 1) == 0)):
+            raise ValueError("States.edge must hold integers")
+        e = e.astype(np.int64).reshape(-1)
+        n = e.shape[0]
+        if t.shape != (n,):
+            raise ValueError(f"States: {n} edges but time has shape {t.shape}")
+        if tr.shape != (n, 3):
+            raise ValueError(f"States: transform must have shape ({n}, 3), got {tr.shape}")
+        bad = np.nonzero(~np.isfinite(t) | (t < 0))[0]
+        if bad.size:
+            raise ValueError(f"States.time[{int(bad[0])}] must be a finite number of seconds "
+                             f">= 0, got {t[bad[0]]}")
+        bad = np.nonzero(~np.isfinite(tr).all(axis=1))[0]
+        if bad.size:
+            raise ValueError(f"States.transform[{int(bad[0])}] must be 3 finite numbers "
+                             f"(x, z, yaw), got {tr[bad[0]]}")
+        object.__setattr__(self, "edge", e)
+        object.__setattr__(self, "time", t)
+        object.__setattr__(self, "transform", tr)
+
+    @classmethod
+    def of(cls, states) -> "States":
+        """``states`` as States: itself, a sequence of :class:`State`, or a dict of arrays
+        (``edge``, ``time``, ``transform``, as ``dodge.score.states_arrays`` gives)."""
+        if isinstance(states, States):
+            return states
+        if isinstance(states, dict):
+            return cls(states["edge"], states["time"], states["transform"])
+        states = list(states)
+        for i, s in enumerate(states):
+            if not isinstance(s, State):
+                raise TypeError(f"states[{i}] is a {type(s).__name__}, not a State")
+        n = len(states)
+        return cls(np.fromiter((s.edge for s in states), np.int64, n),
+                   np.fromiter((s.time for s in states), np.float64, n),
+                   np.array([s.transform for s in states], np.float64).reshape(n, 3))
+
+    def __len__(self) -> int:
+        return int(self.edge.shape[0])
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return States(self.edge[i], self.time[i], self.transform[i])
+        i = int(i)
+        return State(int(self.edge[i]), float(self.time[i]),
+                     tuple(float(v) for v in self.transform[i]))
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+    def take(self, idx) -> "States":
+        idx = np.asarray(idx, np.int64)
+        return States(self.edge[idx], self.time[idx], self.transform[idx])
