@@ -52,11 +52,13 @@ def _numeric(a, name: str) -> np.ndarray:
     return arr
 
 
-def _check_spheres(arr: np.ndarray, valid: np.ndarray, label) -> np.ndarray:
+def _check_spheres(arr: np.ndarray, valid: np.ndarray, label, cont=None) -> np.ndarray:
     """The one check of attack spheres; returns them as float32 (same shape).
 
     ``arr (N, K, 5)`` numeric; ``valid (N, K)`` bool, False on padding rows
-    (ignored); ``label(i, k)`` names sphere ``k`` of attack ``i`` in messages
+    (ignored); ``cont (N, K)`` bool (default ``valid``): row ``k`` continues the
+    attack of row ``k-1`` (for CSR data as one row: False where an attack
+    starts); ``label(i, k)`` names sphere ``k`` of attack ``i`` in messages
     (``"attack[k]"`` for one attack, ``"attacks[i][k]"`` for a batch).  In
     this order, each naming the first bad sphere of its kind: a value that is
     not finite (or too large for float32), a radius that is not > 0, a time
@@ -77,7 +79,7 @@ def _check_spheres(arr: np.ndarray, valid: np.ndarray, label) -> np.ndarray:
             i, k = np.argwhere(badr)[0]
             raise ValueError(f"{label(i, k)}.r must be > 0, got {r[i, k]}")
         t = a32[..., 4]
-        dec = (np.diff(t, axis=1) < 0) & valid[:, 1:]
+        dec = (np.diff(t, axis=1) < 0) & valid[:, 1:] & (valid if cont is None else cont)[:, 1:]
         if dec.any():
             i, k = np.argwhere(dec)[0]
             raise ValueError(f"{label(i, k + 1)}.t = {t[i, k + 1]} is before {label(i, k)}.t = "
@@ -247,15 +249,22 @@ def random_balls(n, seed=0, targets=None, distance=(3.0, 5.0), height=(1.0, 2.0)
 
 
 class AttackBatch:
-    """Many attacks as one padded array, built without Python objects per attack.
+    """Many attacks as one CSR array of spheres, built without Python objects per attack.
 
     Attributes
     ----------
-    spheres : (N, Kmax, 5) float32 -- x, y, z, r, t (world frame, metres, seconds);
-        rows past ``counts[i]`` are padding and ignored
+    data : (NA, 5) float32 -- every attack's spheres in order: x, y, z, r, t (world
+        frame, metres, seconds)
+    offsets : (N+1,) int64 -- CSR: attack ``i`` is ``data[offsets[i]:offsets[i+1]]``
     counts : (N,) int32 -- spheres in each attack (>= 1)
+    spheres : (N, Kmax, 5) float32 -- the same attacks padded (rows past ``counts[i]``
+        are zeros), made on first use: the form of the ``dodge-attacks/1`` file and of
+        the constructor
 
-    Validated with array operations; errors name the field and the index.
+    ``AttackBatch(spheres, counts)`` takes the padded form; :meth:`from_csr` the CSR
+    one; ``batch[a:b]`` (and :meth:`take`) is a batch of those attacks without a copy
+    of the others.  Validated with array operations; errors name the field and the
+    index.
     """
 
     def __init__(self, spheres, counts=None, name: str = "attacks"):
@@ -271,29 +280,93 @@ class AttackBatch:
             raise ValueError(f"{name}.counts[{bad[0]}] = {c[bad[0]]} must be in [1, {Kmax}]")
         valid = np.arange(Kmax)[None, :] < c[:, None]                 # (N, Kmax)
         s = _check_spheres(s, valid, lambda i, k: f"{name}[{i}][{k}]")
-        self.spheres = np.where(valid[..., None], s, 0).astype(np.float32)
-        self.counts = c.astype(np.int32)
+        self.data = np.ascontiguousarray(s[valid], np.float32)
+        self.offsets = np.concatenate([[0], np.cumsum(c)]).astype(np.int64)
+        self._padded = None                     # made again on first use (memory)
+
+    @classmethod
+    def from_csr(cls, data, offsets, name: str = "attacks") -> "AttackBatch":
+        """A batch from CSR arrays: ``data (NA, 5)`` spheres, ``offsets (N+1,)`` (clear
+        errors naming the field and the index, as the constructor's)."""
+        d = _numeric(data, f"{name}.data")
+        if d.ndim != 2 or d.shape[1] != 5:
+            raise ValueError(f"{name}.data: shape must be (NA, 5), got {d.shape}")
+        o = np.asarray(offsets)
+        if o.ndim != 1 or o.size < 1 or not np.issubdtype(o.dtype, np.integer):
+            raise ValueError(f"{name}.offsets: must be (N+1,) integers, got {o.shape} {o.dtype}")
+        if o[0] != 0 or o[-1] != len(d):
+            raise ValueError(f"{name}.offsets must start at 0 and end at {len(d)} (the rows "
+                             f"of data), got {o[0]} .. {o[-1]}")
+        bad = np.nonzero(np.diff(o) < 1)[0]
+        if bad.size:
+            raise ValueError(f"{name}.offsets: attack {bad[0]} has no sphere (every attack "
+                             f"needs at least one)")
+        o = o.astype(np.int64)
+        start = np.zeros(len(d), bool)
+        start[o[:-1]] = True
+
+        def label(_, k):
+            i = int(np.searchsorted(o, k, side="right")) - 1
+            return f"{name}[{i}][{k - o[i]}]"
+        d32 = _check_spheres(d[None], np.ones((1, len(d)), bool), label, cont=~start[None])[0]
+        return cls._of(np.ascontiguousarray(d32, np.float32), o)
+
+    @classmethod
+    def _of(cls, data, offsets) -> "AttackBatch":
+        """A batch of checked CSR arrays (no second check)."""
+        b = cls.__new__(cls)
+        b.data, b.offsets, b._padded = data, offsets, None
+        return b
+
+    @property
+    def counts(self) -> np.ndarray:
+        return np.diff(self.offsets).astype(np.int32)
+
+    @property
+    def spheres(self) -> np.ndarray:
+        if self._padded is None:
+            c = self.counts
+            out = np.zeros((len(c), int(c.max()) if len(c) else 0, 5), np.float32)
+            valid = np.arange(out.shape[1])[None, :] < c[:, None]
+            out[valid] = self.data
+            self._padded = out
+        return self._padded
 
     def __len__(self) -> int:
-        return int(self.counts.shape[0])
+        return int(self.offsets.shape[0] - 1)
 
     def rows(self) -> list:
         """The attacks as a list of ``(K_i, 5)`` float32 views."""
-        return [self.spheres[i, :self.counts[i]] for i in range(len(self))]
+        o = self.offsets
+        return [self.data[o[i]:o[i + 1]] for i in range(len(self))]
 
-    def __getitem__(self, i) -> Attack:
-        return Attack(self.spheres[i, :self.counts[i]])
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            a, b, step = i.indices(len(self))
+            if step != 1:
+                return self.take(np.arange(a, b, step))
+            o = self.offsets
+            b = max(a, b)
+            return AttackBatch._of(self.data[o[a]:o[b]], o[a:b + 1] - o[a])
+        o = self.offsets
+        return Attack(self.data[o[i]:o[i + 1]])
+
+    def take(self, idx) -> "AttackBatch":
+        """The attacks ``idx`` (in that order) as a new batch."""
+        idx = np.asarray(idx, np.int64)
+        o = self.offsets
+        lens = o[idx + 1] - o[idx]
+        off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+        sel = np.repeat(o[idx] - off[:-1], lens) + np.arange(off[-1])
+        return AttackBatch._of(self.data[sel], off)
 
     @classmethod
     def from_attacks(cls, attacks) -> AttackBatch:
         rows = [a.spheres if isinstance(a, Attack) else np.asarray(a, np.float32) for a in attacks]
         if not rows:
             raise ValueError("AttackBatch.from_attacks: no attacks")
-        K = max(len(r) for r in rows)
-        out = np.zeros((len(rows), K, 5), np.float32)
-        for i, r in enumerate(rows):
-            out[i, :len(r)] = r
-        return cls(out, np.array([len(r) for r in rows]))
+        off = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+        return cls.from_csr(np.concatenate([np.asarray(r).reshape(-1, 5) for r in rows]), off)
 
     def save(self, path) -> None:
         """Write ``.npz`` (``spheres``, ``counts``, ``format``) atomically."""

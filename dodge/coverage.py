@@ -66,14 +66,14 @@ def standing_distance(engine, states, attacks, block: int = 4096) -> np.ndarray:
     ``engine`` : an :class:`~dodge.Engine`, or a MotionGraph (then a NumPy
     engine without warm-up is made for it).
     """
-    from .search.engine import Engine, _attack_rows
+    from .search.engine import Engine, _attack_batch
     from .search.prepare import prepare_batch
     if not isinstance(engine, Engine):
         from .search.config import SearchConfig
         engine = Engine(engine, backend="numpy", warm_up=False,
                         config=SearchConfig(entries=False, use_grid=False))
     states = list(states)
-    atts = _attack_rows(attacks)
+    atts = _attack_batch(attacks)
     if len(states) != len(atts):
         raise ValueError(f"standing_distance: {len(states)} states but {len(atts)} attacks")
     out = np.empty(len(states))

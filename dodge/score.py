@@ -321,9 +321,8 @@ class ArrayQueries:
 
     def chunk(self, a: int, b: int):
         """``(state arrays, AttackBatch, columns)`` of queries ``a:b``."""
-        from .attacks import AttackBatch
         sa = {k: v[a:b] for k, v in self.states.items()}
-        ab = AttackBatch(self.attacks.spheres[a:b], self.attacks.counts[a:b])
+        ab = self.attacks[a:b]                      # CSR view, no copy of the rest
         return sa, ab, {k: v[a:b] for k, v in self.columns.items()}
 
     def fingerprint(self) -> dict:

@@ -118,3 +118,35 @@ def test_states_as_arrays(boxing_graph, batch_queries):
         States([0, 1], [0.0], np.zeros((2, 3)))
     with pytest.raises(TypeError, match=r"states\[1\]"):
         States.of([State(0), (0, 0.0)])
+
+
+def test_attack_batch_csr():
+    """AttackBatch holds CSR arrays (data, offsets): from the padded form, from CSR, by
+    slice and by take, with the same attacks and the same clear errors."""
+    rng = np.random.default_rng(3)
+    counts = np.array([3, 1, 4])
+    pad = np.zeros((3, 4, 5), np.float32)
+    for i, c in enumerate(counts):
+        pad[i, :c, :3] = rng.normal(size=(c, 3))
+        pad[i, :c, 3] = 0.1
+        pad[i, :c, 4] = np.arange(c) * 0.1
+    b = AttackBatch(pad, counts)
+    assert b.data.shape == (8, 5) and list(b.offsets) == [0, 3, 4, 8]
+    assert np.array_equal(b.spheres, pad) and list(b.counts) == [3, 1, 4]
+    c = AttackBatch.from_csr(b.data, b.offsets)
+    assert np.array_equal(c.spheres, pad)
+    s = b[1:3]
+    assert len(s) == 2 and list(s.counts) == [1, 4] and np.array_equal(s.data, b.data[3:])
+    t = b.take([2, 0])
+    assert list(t.counts) == [4, 3] and np.array_equal(t[1].spheres, b[0].spheres)
+    bad = b.data.copy()
+    bad[5, 4] = -1.0                         # attack 2, sphere 1: time goes back
+    with pytest.raises(ValueError, match=r"attacks\[2\]\[1\]\.t .* before attacks\[2\]\[0\]"):
+        AttackBatch.from_csr(bad, b.offsets)
+    ok = b.data.copy()
+    ok[3, 4] = 0.0                           # a new attack may start earlier than the last
+    AttackBatch.from_csr(ok, b.offsets)
+    with pytest.raises(ValueError, match="no sphere"):
+        AttackBatch.from_csr(b.data, [0, 3, 3, 8])
+    with pytest.raises(ValueError, match="end at 8"):
+        AttackBatch.from_csr(b.data, [0, 3, 4, 7])

@@ -57,8 +57,7 @@ def _rate(engine, states, attacks, size, n):
     t0 = time.perf_counter()
     for a in range(0, n, size):
         b = min(a + size, n)
-        found += int(engine.dodge_batch(states[a:b],
-                                        AttackBatch(ab.spheres[a:b], ab.counts[a:b])).found.sum())
+        found += int(engine.dodge_batch(states[a:b], ab[a:b]).found.sum())
     return n / (time.perf_counter() - t0), found / n
 
 

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from .. import transform2d as T2
-from ..attacks import Attack, validate_attack_array
+from ..attacks import Attack, AttackBatch, validate_attack_array
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from ..kernel_cache import compile_notice
 from .config import SearchConfig
@@ -42,12 +42,16 @@ def _add_ms(ms: dict, key: str, t0: float) -> None:
     ms[key] = ms.get(key, 0.0) + (time.perf_counter() - t0) * 1e3
 
 
-def _attack_rows(attacks):
-    """A list of ``(K, 5)`` attack arrays from Attacks, arrays or an AttackBatch."""
-    if hasattr(attacks, "rows"):
-        return attacks.rows()
-    return [x.spheres if isinstance(x, Attack) else validate_attack_array(x, f"attacks[{i}]")
+def _attack_batch(attacks) -> AttackBatch:
+    """Attacks as one CSR :class:`~dodge.attacks.AttackBatch` (itself if it is one) from
+    Attacks or ``(K, 5)`` arrays (each validated, errors naming ``attacks[i]``)."""
+    if isinstance(attacks, AttackBatch):
+        return attacks
+    rows = [x.spheres if isinstance(x, Attack) else validate_attack_array(x, f"attacks[{i}]")
             for i, x in enumerate(attacks)]
+    off = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+    data = np.concatenate(rows) if rows else np.zeros((0, 5), np.float32)
+    return AttackBatch._of(np.ascontiguousarray(data, np.float32), off)
 
 
 class Engine:
@@ -274,7 +278,7 @@ class Engine:
         """
         ms = {} if _ms is None else _ms
         t = time.perf_counter()
-        atts = _attack_rows(attacks)
+        atts = _attack_batch(attacks)
         states = States.of(states)
         if len(states) != len(atts):
             raise ValueError(f"dodge_batch: {len(states)} states but {len(atts)} attacks")

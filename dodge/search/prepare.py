@@ -177,8 +177,9 @@ def as_queries(q) -> Queries:
 
 
 def prepare_batch(sd, states, atts) -> "Queries":
-    """Prepared queries (:class:`Queries`) for ``states`` and validated ``(K, 5)`` attack
-    arrays.
+    """Prepared queries (:class:`Queries`) for ``states`` (States or State objects) and
+    their validated attacks (an :class:`~dodge.attacks.AttackBatch`, CSR, or a sequence of
+    ``(K, 5)`` arrays), with the search data ``sd`` (:class:`~dodge.search.data.SearchData`).
 
     Raises :class:`~dodge.errors.QueryError` (a ``ValueError``; ``.query`` is the index)
     for a state that does not fit the graph or an attack that starts beyond the horizon.
@@ -200,9 +201,13 @@ def prepare_batch(sd, states, atts) -> "Queries":
         i = int(bad[0])
         raise QueryError(i, f"State.time = {tim[i]:.4f} s is past the end of edge "
                          f"{edge[i]} ({dur[i]:.4f} s)")
-    counts = np.fromiter((len(x) for x in atts), np.int64, n)
-    att_off = np.concatenate([[0], np.cumsum(counts)])
-    att = np.concatenate(atts).astype(np.float64)
+    if hasattr(atts, "offsets"):              # an AttackBatch: CSR as it is
+        att_off = np.asarray(atts.offsets, np.int64)
+        att = np.array(atts.data, np.float64)        # a copy: moved into node frames below
+    else:                                     # a sequence of (K, 5) arrays
+        att_off = np.concatenate([[0], np.cumsum([len(x) for x in atts])]).astype(np.int64)
+        att = np.concatenate(atts).astype(np.float64)
+    counts = np.diff(att_off)
     first = att[att_off[:-1], 4]
     bad = np.nonzero(first > cfg.horizon)[0]
     if bad.size:
