@@ -5,8 +5,8 @@ metres in the world frame and seconds from the moment of the query, ``t``
 non-decreasing.  :class:`Attack` holds one (constructors for the paper's
 experiment, a ball thrown at a point, and for real punches taken from
 annotated attack clips, so two characters can fight); :class:`AttackBatch`
-holds many as one padded array, for the large systematic sets of ``dodge
-score`` and ``dodge coverage`` (issue 6).
+holds many as one CSR array (all spheres, per-attack offsets), for the large
+systematic sets of ``dodge score`` and ``dodge coverage`` (issue 6).
 
 Sets (the paper's experiment, §6: balls thrown from a few metres away at the
 character): :func:`random_balls` and :func:`punches` return a list of
@@ -471,7 +471,7 @@ def sweep(azimuths, heights, speeds, distance=4.0, radius=0.1, fps=60, centre=(0
     on the +X side) and height ``h`` m, and flies level at ``speed`` m/s
     through the point ``(centre, h)``; sampled at ``fps`` from t = 0 until
     ``past`` metres beyond it, like :meth:`Attack.ball` (the rows are the same
-    numbers).  Built as one padded array, no Python object per attack.
+    numbers).  Built as arrays, no Python object per attack.
 
     Parameters
     ----------
