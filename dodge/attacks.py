@@ -31,6 +31,7 @@ import numpy as np
 
 from . import transform2d as T2
 from ._atomic import atomic_write
+from ._csr import gather
 from .graph.edges import ground_frames
 
 __all__ = ["Attack", "AttackBatch", "Sweep", "is_sweep_file", "punches", "random_balls",
@@ -353,12 +354,8 @@ class AttackBatch:
 
     def take(self, idx) -> "AttackBatch":
         """The attacks ``idx`` (in that order) as a new batch."""
-        idx = np.asarray(idx, np.int64)
-        o = self.offsets
-        lens = o[idx + 1] - o[idx]
-        off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
-        sel = np.repeat(o[idx] - off[:-1], lens) + np.arange(off[-1])
-        return AttackBatch._of(self.data[sel], off)
+        rows, off = gather(self.offsets, idx)
+        return AttackBatch._of(self.data[rows], off)
 
     @classmethod
     def from_attacks(cls, attacks) -> AttackBatch:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._csr import gather
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from . import timing as TM
 from .paths import PathTable
@@ -153,9 +154,8 @@ def evaluate_timelines(sd, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_off, 
         if idx.size == n:                     # every candidate: the timelines as they are
             sub_off, sel = seg_off, slice(None)
         else:
-            lens = seg_off[idx + 1] - seg_off[idx]
-            sub_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
-            sel = np.repeat(seg_off[idx] - sub_off[:-1], lens) + np.arange(sub_off[-1])
+            sel, sub_off = gather(seg_off, idx)
+            sub_off = sub_off.astype(np.int32)
         d, t, _, _ = sd.backend.impl.pair_min_distance(
             att32, att_off, sd.spheres, sd.frame_off, sub_off, s_edge[sel],
             s_t0[sel], s_f0[sel], s_rate[sel], s_place[sel], q32[idx], stop_below=stop,

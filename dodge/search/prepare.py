@@ -16,6 +16,7 @@ import numba as nb
 import numpy as np
 
 from .. import transform2d as T2
+from .._csr import gather
 from ..errors import QueryError
 from .state import States
 
@@ -162,10 +163,7 @@ class Queries:
     def take(self, idx) -> "Queries":
         """The queries ``idx`` (in that order) as a new batch."""
         idx = np.asarray(idx, np.int64)
-        o = self.att_off
-        lens = o[idx + 1] - o[idx]
-        off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
-        sel = np.repeat(o[idx] - off[:-1], lens) + np.arange(off[-1])
+        sel, off = gather(self.att_off, idx)
         return Queries(self.att[sel], off, self.lead[idx], self.node[idx], self.edge[idx],
                        self.f0[idx], self.cur_place[idx], self.t_align[idx], self.w_node[idx],
                        self.d_now[idx])
