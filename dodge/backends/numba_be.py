@@ -387,6 +387,23 @@ def _lower_bound(att, k, g0, g1, w, pl, bounds):
 
 
 @njit(cache=True, inline="always")
+def _bound_exceeds(att, k, g0, g1, w, pl, bounds, lim):
+    """Whether :func:`_lower_bound` exceeds ``lim``, decided on squared distances."""
+    c, s, tx, tz = np.float64(pl[0]), np.float64(pl[1]), np.float64(pl[2]), np.float64(pl[3])
+    bx = (1.0 - w) * bounds[g0, 0] + w * bounds[g1, 0]
+    by = (1.0 - w) * bounds[g0, 1] + w * bounds[g1, 1]
+    bz = (1.0 - w) * bounds[g0, 2] + w * bounds[g1, 2]
+    bR = max(bounds[g0, 3], bounds[g1, 3]) + math.sqrt(
+        (bounds[g1, 0] - bounds[g0, 0]) ** 2 + (bounds[g1, 1] - bounds[g0, 1]) ** 2
+        + (bounds[g1, 2] - bounds[g0, 2]) ** 2)
+    BX = c * bx + s * bz + tx
+    BZ = -s * bx + c * bz + tz
+    m = lim + bR + att[k, 3]
+    return m < 0.0 or ((att[k, 0] - BX) ** 2 + (att[k, 1] - by) ** 2
+                       + (att[k, 2] - BZ) ** 2) > m * m
+
+
+@njit(cache=True, inline="always")
 def _body_min_blocked(att, k, g0, g1, w, pl, es, bb, blk, thresh):
     """:func:`_body_min` over the blocks of body spheres that can come within ``thresh``.
 
@@ -411,8 +428,9 @@ def _body_min_blocked(att, k, g0, g1, w, pl, es, bb, blk, thresh):
         R = (1.0 - w) * bb[g0, i, 3] + w * bb[g1, i, 3]
         X = c * x + s * z + tx
         Z = -s * x + c * z + tz
-        lb = math.sqrt((ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2) - ar - R
-        if lb > thresh or lb > best + 1e-6:
+        # skip when sqrt(D2) - ar - R > min(thresh, best + 1e-6), without the sqrt
+        m = min(thresh, best + 1e-6) + ar + R
+        if m < 0.0 or (ax - X) ** 2 + (ay - y) ** 2 + (az - Z) ** 2 > m * m:
             continue
         for b in range(i * blk, min(B, (i + 1) * blk)):
             x = (1.0 - w) * es[g0, b, 0] + w * es[g1, b, 0]
@@ -498,7 +516,7 @@ def _pair_min_distance(att, att_off, es, e_off, s_off, se, st0, sf0, srate, sp, 
                     if k == kstar or lbs[k - k0] > lim:
                         continue
                     j, g0, g1, w = _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, j)
-                    if _lower_bound(att, k, g0, g1, w, sp[j], bounds) > lim:
+                    if _bound_exceeds(att, k, g0, g1, w, sp[j], bounds, lim):
                         continue
                     d, b = _body_min_blocked(att, k, g0, g1, w, sp[j], es, bblocks, blk, lim)
                     if b >= 0 and (d < best or (d == best and k < bk)):
