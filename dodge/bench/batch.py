@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", nargs="+", default=["default", "previous", "graph", "grid"],
                     choices=["default", "previous", "graph", "grid"],
                     help="search settings: 'default' (reactive entries), 'previous' (the "
-                         "default search without the distance bounds and threads of blocks), "
+                         "default search in one thread of blocks, as it ran before), "
                          "'graph' (the search through nodes: grid, full enumeration when all "
                          "of the grid's candidates fail) and 'grid' (the paper's: full "
                          "enumeration only when the grid has none)")
@@ -160,9 +160,11 @@ def main(argv=None) -> int:
     from ..search.config import SearchConfig
     # default: the reactive search; graph: the search through nodes as it was the default
     # before reactive entries; grid: the paper's grid settings
-    # previous: the default search as it ran before the batch work of issue 13 (every safe
-    # candidate's exact distance, one thread of blocks with the parallel kernels)
-    configs = {"default": SearchConfig(), "previous": SearchConfig(bound=False),
+    # previous: the default search run as it ran before the batch work of issue 13: one
+    # thread of blocks with the parallel kernels (the kernels and the enumeration are
+    # today's, so the ratio shows what the threads of blocks add; docs/batch.md has the
+    # figures of the code before)
+    configs = {"default": SearchConfig(), "previous": SearchConfig(),
                "graph": SearchConfig(entries=False),
                "grid": SearchConfig(fallback="on_empty", entries=False)}
     print(f"\n{'settings':<8s} {'back end':<8s} {'batch size':>10s} {'queries':>8s} "

@@ -58,10 +58,12 @@ class SearchConfig:
         clearance; then, per query, the safe candidate with the best lower
         bound of V gets its exact distance and the others only up to the
         distance at which they could still beat it).  The same choice,
-        distances and counts as ``False`` (every safe candidate exact), which
-        is kept as the reference and for benchmarks.  Blocks of fewer than
-        ``batch.BOUND_MIN`` candidates (a single query) take one exact launch
-        either way: there the extra launches cost more than they save.
+        distances and counts as ``False`` (every safe candidate exact, one
+        launch).  Off by default: since the distance kernel culls attack
+        spheres by their segment's edge bound, the three launches cost more
+        than they save on the boxing graph (docs/batch.md); it pays where
+        exact distances are dear (long attacks, many body spheres).  Blocks of
+        fewer than ``batch.BOUND_MIN`` candidates take one launch either way.
     """
 
     horizon: float = 2.0
@@ -85,7 +87,7 @@ class SearchConfig:
     align_shifts: tuple = (0.0, -0.05, -0.1, -0.15, 0.05, 0.1)
     prune_entries: bool = False
     graph_fallback: bool = False
-    bound: bool = True
+    bound: bool = False
 
     def __post_init__(self):
         if self.align not in ALIGN_MODES:
