@@ -71,17 +71,17 @@ def test_reference_single_queries(boxing_graph, reference):
             assert list(r.path) == list(want["path_edges"][o[i]:o[i + 1]])
 
 
-def test_reference_without_distance_bounds(boxing_graph, reference, monkeypatch):
-    """The bounded distance stage (the default) and every safe candidate's exact distance
-    (``bound=False``) give the same results, also when every block is bounded."""
+def test_reference_with_distance_bounds(boxing_graph, reference, monkeypatch):
+    """The bounded distance stage (``bound=True``) and every safe candidate's exact
+    distance (the default) give the same results, also when every block is bounded."""
     import dodge.search.batch as B
     from dodge.search.config import SearchConfig
     states, batch, want = reference
-    got = Engine(boxing_graph, backend="numba", config=SearchConfig(bound=False)).dodge_batch(
-        states, batch)
+    cfg = SearchConfig(bound=True)
+    got = Engine(boxing_graph, backend="numba", config=cfg).dodge_batch(states, batch)
     _compare(pack(got), want)
     monkeypatch.setattr(B, "BOUND_MIN", 1)
-    eng = Engine(boxing_graph, backend="numba")
+    eng = Engine(boxing_graph, backend="numba", config=cfg)
     for i in range(0, 60, 6):                              # single queries, bounded
         one = eng.dodge_batch(states[i:i + 1], AttackBatch(batch.spheres[i:i + 1],
                                                            batch.counts[i:i + 1]))
