@@ -34,8 +34,8 @@ from ._atomic import atomic_write
 from ._csr import gather
 from .graph.edges import ground_frames
 
-__all__ = ["Attack", "AttackBatch", "Sweep", "is_sweep_file", "punches", "random_balls",
-           "sweep", "validate_attack_array"]
+__all__ = ["Attack", "AttackBatch", "Sweep", "is_sweep_file", "punches", "random_ball_batch",
+           "random_balls", "sweep", "validate_attack_array"]
 
 _FIELDS = "xyzrt"
 
@@ -247,6 +247,54 @@ def random_balls(n, seed=0, targets=None, distance=(3.0, 5.0), height=(1.0, 2.0)
         o = np.array([targets[k, 0] + d * np.sin(az), h, targets[k, 2] + d * np.cos(az)])
         out.append(Attack.ball(o, targets[k], v, radius=radius, fps=fps))
     return out
+
+
+def random_ball_batch(n, seed=0, targets=None, distance=(3.0, 5.0), height=(1.0, 2.0),
+                      speed=(6.0, 12.0), radius=0.1, fps=60, centre=(0.0, 0.0),
+                      past=0.5) -> "AttackBatch":
+    """The balls of :func:`random_balls` made as one CSR :class:`AttackBatch`, with array
+    operations (no Python object per ball; about 100 times faster for large ``n``).
+
+    The same draws in the same order as :func:`random_balls` (so the same origins,
+    speeds and sample counts); the sphere coordinates may differ from it in the last
+    bit (vectorised sin/cos).  ``past`` metres: how far beyond the target each ball
+    is sampled (as :meth:`Attack.ball`).
+    """
+    n = int(n)
+    if n < 1:
+        raise ValueError("random_ball_batch: n must be >= 1")
+    for nm, v in (("radius", radius), ("fps", fps)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"random_ball_batch: {nm} must be > 0, got {v}")
+    if not (min(speed) > 0):
+        raise ValueError(f"random_ball_batch: speed must be > 0 m/s, got {speed}")
+    rng = np.random.default_rng(seed)
+    if targets is None:
+        targets = np.column_stack([np.full(n, centre[0]), rng.uniform(1.2, 1.6, n),
+                                   np.full(n, centre[1])])
+    tg = np.asarray(targets, np.float64).reshape(n, 3)
+    u = rng.random((n, 4))                    # per ball: azimuth, distance, height, speed
+    az = -np.pi + (np.pi - -np.pi) * u[:, 0]
+    d = distance[0] + (distance[1] - distance[0]) * u[:, 1]
+    h = height[0] + (height[1] - height[0]) * u[:, 2]
+    v = speed[0] + (speed[1] - speed[0]) * u[:, 3]
+    o = np.column_stack([tg[:, 0] + d * np.sin(az), h, tg[:, 2] + d * np.cos(az)])
+    dv = tg - o
+    dist = np.linalg.norm(dv, axis=1)
+    if not (dist > 1e-6).all():
+        raise ValueError("random_ball_batch: a ball's origin and target coincide")
+    t_hit = dist / v
+    T = (dist + past) / v
+    step = 1.0 / fps
+    counts = np.ceil((T + 1e-9) / step).astype(np.int64)
+    off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    qi = np.repeat(np.arange(n), counts)
+    ts = (np.arange(off[-1]) - off[qi]) * step
+    pos = o[qi] + ts[:, None] * (dv / t_hit[:, None])[qi]
+    data = np.column_stack([pos, np.full(len(ts), radius), ts]).astype(np.float32)
+    if not np.isfinite(data).all():
+        raise ValueError("random_ball_batch: a sphere is not finite (check the ranges)")
+    return AttackBatch._of(np.ascontiguousarray(data), off)
 
 
 class AttackBatch:

@@ -384,7 +384,7 @@ class RandomQueries:
 
     def block(self, k: int):
         """``(state arrays, AttackBatch)`` of block ``k``."""
-        from .attacks import AttackBatch, random_balls
+        from .attacks import random_ball_batch
         if self._last[0] == k:
             return self._last[1]
         calm, head, chest = self._targets()
@@ -399,12 +399,13 @@ class RandomQueries:
         f = np.floor(rng.random(m) * (fo[e + 1] - fo[e])).astype(np.int64)
         row = fo[e] + f
         targets = np.where((rng.random(m) < 0.5)[:, None], head[row], chest[row])
-        balls = random_balls(m, seed=int(ss.spawn(1)[0].generate_state(1)[0]),
-                             targets=targets, distance=tuple(r["distance"]),
-                             speed=tuple(r["speed"]), radius=r["radius"])
+        # the balls of random_balls (same draws, same spheres), made with array operations
+        balls = random_ball_batch(m, seed=int(ss.spawn(1)[0].generate_state(1)[0]),
+                                  targets=targets, distance=tuple(r["distance"]),
+                                  speed=tuple(r["speed"]), radius=r["radius"])
         sa = dict(edge=e.astype(np.int32), time=f.astype(np.float64) / self.graph.fps,
                   transform=np.zeros((m, 3)))
-        out = (sa, AttackBatch.from_attacks(balls))
+        out = (sa, balls)
         self._last = (k, out)
         return out
 
@@ -416,17 +417,14 @@ class RandomQueries:
         for k in range(a // B, (b - 1) // B + 1):
             sa, ab = self.block(k)
             lo, hi = max(a - k * B, 0), min(b - k * B, len(ab))
-            parts.append(({kk: v[lo:hi] for kk, v in sa.items()}, ab.spheres[lo:hi],
-                          ab.counts[lo:hi]))
+            parts.append(({kk: v[lo:hi] for kk, v in sa.items()}, ab[lo:hi]))
         sa = {kk: np.concatenate([p[0][kk] for p in parts]) for kk in ("edge", "time",
                                                                       "transform")}
-        K = max(p[1].shape[1] for p in parts)
-        sph = np.zeros((b - a, K, 5), np.float32)
-        i = 0
-        for p in parts:
-            sph[i:i + len(p[1]), :p[1].shape[1]] = p[1]
-            i += len(p[1])
-        return sa, AttackBatch(sph, np.concatenate([p[2] for p in parts])), dict(
+        bs = [p[1] for p in parts]
+        off = np.concatenate([[0]] + [b_.offsets[1:] + sum(len(x.data) for x in bs[:t])
+                                      for t, b_ in enumerate(bs)]).astype(np.int64)
+        ab = AttackBatch._of(np.concatenate([b_.data for b_ in bs]), off)
+        return sa, ab, dict(
             query=np.arange(a, b))
 
     def fingerprint(self) -> dict:

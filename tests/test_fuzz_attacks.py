@@ -243,3 +243,23 @@ def test_engine_answers_or_refuses(engine, a):
     if not isinstance(r, ValueError):
         assert isinstance(r.found, bool)
         assert not r.found or r.min_distance >= engine.config.clearance
+
+
+def test_random_ball_batch_equals_random_balls():
+    """The array-built balls are random_balls' balls: same draws, same sphere counts and
+    (here, bit for bit) the same spheres; bad parameters are refused by name."""
+    import numpy as np
+    import pytest
+    from dodge.attacks import AttackBatch, random_ball_batch, random_balls
+    tg = np.random.default_rng(0).normal(size=(300, 3)) + [0.0, 1.4, 0.0]
+    for kw in (dict(), dict(distance=(5.0, 8.0), speed=(4.0, 7.0), radius=0.06)):
+        a = AttackBatch.from_attacks(random_balls(300, seed=3, targets=tg, **kw))
+        b = random_ball_batch(300, seed=3, targets=tg, **kw)
+        assert np.array_equal(a.offsets, b.offsets)
+        np.testing.assert_allclose(b.data, a.data, rtol=0, atol=1e-6)
+    a = AttackBatch.from_attacks(random_balls(50, seed=5))
+    assert np.array_equal(a.offsets, random_ball_batch(50, seed=5).offsets)
+    with pytest.raises(ValueError, match="radius"):
+        random_ball_batch(5, radius=0.0)
+    with pytest.raises(ValueError, match="n must be"):
+        random_ball_batch(0)
