@@ -403,7 +403,7 @@ class AttackBatch:
     def take(self, idx) -> "AttackBatch":
         """The attacks ``idx`` (in that order) as a new batch."""
         rows, off = gather(self.offsets, idx)
-        return AttackBatch._of(self.data[rows], off)
+        return AttackBatch._of(np.take(self.data, rows, axis=0), off)
 
     @classmethod
     def from_attacks(cls, attacks) -> AttackBatch:

@@ -152,14 +152,14 @@ def evaluate_timelines(sd, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_off, 
         """pair_min_distance of candidates ``idx`` (one launch); a hit candidate needs
         no exact distance (``stop``), nor one beyond its ``caps``."""
         if idx.size == n:                     # every candidate: the timelines as they are
-            sub_off, sel = seg_off, slice(None)
-        else:
+            sub_off, segs = seg_off, (s_edge, s_t0, s_f0, s_rate, s_place)
+        else:                                 # np.take: ten times [sel] on (NS, 4)
             sel, sub_off = gather(seg_off, idx)
             sub_off = sub_off.astype(np.int32)
+            segs = tuple(np.take(x, sel, axis=0) for x in (s_edge, s_t0, s_f0, s_rate, s_place))
         d, t, _, _ = sd.backend.impl.pair_min_distance(
-            att32, att_off, sd.spheres, sd.frame_off, sub_off, s_edge[sel],
-            s_t0[sel], s_f0[sel], s_rate[sel], s_place[sel], q32[idx], stop_below=stop,
-            caps=caps)
+            att32, att_off, sd.spheres, sd.frame_off, sub_off, *segs, q32[idx],
+            stop_below=stop, caps=caps)
         return d.astype(np.float64), t
 
     # a few candidates (a single game-loop query) are faster in one launch

@@ -164,9 +164,9 @@ class Queries:
         """The queries ``idx`` (in that order) as a new batch."""
         idx = np.asarray(idx, np.int64)
         sel, off = gather(self.att_off, idx)
-        return Queries(self.att[sel], off, self.lead[idx], self.node[idx], self.edge[idx],
-                       self.f0[idx], self.cur_place[idx], self.t_align[idx], self.w_node[idx],
-                       self.d_now[idx])
+        return Queries(np.take(self.att, sel, axis=0), off, self.lead[idx], self.node[idx],
+                       self.edge[idx], self.f0[idx], self.cur_place[idx], self.t_align[idx],
+                       self.w_node[idx], self.d_now[idx])
 
 
 def as_queries(q) -> Queries:
@@ -217,7 +217,7 @@ def prepare_batch(sd, states, atts) -> "Queries":
     w_node = T2.compose(tr, end)
     inv = T2.invert(w_node)
     qi = np.repeat(np.arange(n), counts)
-    att[:, :3] = T2.apply_points(inv[qi], att[:, :3])
+    att[:, :3] = T2.apply_points(np.take(inv, qi, axis=0), att[:, :3])
     cur_place = T2.to_placement(T2.invert(end)).astype(np.float64)      # (n, 4)
     # the body as it stands now, in the node frame
     o = sd.frame_off
