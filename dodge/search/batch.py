@@ -117,11 +117,11 @@ def evaluate_timelines(sd, qs, qidx, p, dodge_edge, tl: TM.Timelines, path_off, 
 
     def overlap(idx):
         pm = sd.edge_mask[dodge_edge[idx]].astype(np.int32)
-        pl = np.ascontiguousarray(inv_placement(dplace[idx]), np.float32)
+        pl = np.ascontiguousarray(inv_placement(np.take(dplace, idx, axis=0)), np.float32)
         if cfg.prune == "whole":
             win = np.tile(np.array([-np.inf, np.inf], np.float32), (idx.size, 1))
         else:
-            win = np.ascontiguousarray(dwin[idx], np.float32)
+            win = np.take(dwin, idx, axis=0).astype(np.float32)
         cnt = sd.backend.impl.pair_overlap(att32, att_off, sd.mask_body,
                                                sd.mask_avoid, qidx[idx].astype(np.int32),
                                                pm, pl, win, sd.tables)

@@ -83,10 +83,11 @@ def _replace(off, vals, rows, soff, svals, sidx):
     pos = np.repeat(start - new[:-1], lens) + np.arange(new[-1], dtype=np.int64)
     out = []
     for v, sv in zip(vals, svals):
+        # np.take: far faster than [pos] on (S, 4) rows
         if rows.size == off.size - 1:         # every row replaced: no need for the old values
-            out.append(np.asarray(sv, v.dtype)[pos - base])
+            out.append(np.take(np.asarray(sv, v.dtype), pos - base, axis=0))
         else:
-            out.append(np.concatenate([v, np.asarray(sv, v.dtype)])[pos])
+            out.append(np.take(np.concatenate([v, np.asarray(sv, v.dtype)]), pos, axis=0))
     return new, out
 
 
