@@ -112,6 +112,56 @@ def _cluster(path, states, attacks, workers, n, chunk, backend, local):
     return rows
 
 
+_AGAINST = r"""
+import json, sys, argparse
+from dodge.bench.batch import _graph, _rate
+from dodge.demo import random_queries
+from dodge.search.engine import Engine
+a = json.loads(sys.argv[1])
+g, _ = _graph(argparse.Namespace(graph=a["graph"], mocap=a["mocap"]))
+n_all = max(a["sizes"] + [a["n_small"]])
+states, balls = random_queries(g, n_all, seed=a["seed"], distance=(5.0, 8.0),
+                               speed=(4.0, 7.0), radius=0.06)
+eng = Engine(g, backend="numba")
+_rate(eng, states, balls, 300, 300)
+out = {}
+for size in a["sizes"]:
+    n = max(size, a["n_small"])
+    out[size] = _rate(eng, states, balls, size, n)[0]
+print("RESULT " + json.dumps(out))
+"""
+
+
+def _against(rev, args):
+    """``{size: attacks/s}`` of the code at git revision ``rev`` (default settings, numba),
+    run in a subprocess on its own copy of the tree (``git archive``), same queries."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    with tempfile.TemporaryDirectory(prefix="dodge-against-") as tmp:
+        try:
+            arch = subprocess.run(["git", "-C", str(root), "archive", rev], check=True,
+                                  capture_output=True).stdout
+        except (OSError, subprocess.CalledProcessError) as e:
+            err = getattr(e, "stderr", b"") or b""
+            raise SystemExit(f"dodge bench batch: --against {rev}: cannot read that revision "
+                             f"from {root} ({err.decode().strip() or e})")
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
+        env = dict(os.environ, PYTHONPATH=tmp)
+        from .build import _mocap
+        mocap = None if args.graph else str(_mocap(args.mocap).resolve())
+        a = dict(graph=args.graph, mocap=mocap, sizes=list(args.sizes),
+                 n_small=args.n_small, seed=args.seed)
+        r = subprocess.run([sys.executable, "-c", _AGAINST, json.dumps(a)], cwd=tmp, env=env,
+                           capture_output=True, text=True)
+        line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+        if r.returncode or not line:
+            raise SystemExit(f"dodge bench batch: --against {rev} failed:\n{r.stderr[-2000:]}")
+        return {int(k): v for k, v in json.loads(line[0][7:]).items()}
+
+
 def main(argv=None) -> int:
     from ..backends import available_backends
     from ..demo import random_queries
@@ -138,6 +188,10 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, default=500, help="queries per cluster task")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--profile", action="store_true", help="stage times and cProfile of 1,000")
+    ap.add_argument("--against", default=None, metavar="REV",
+                    help="also run the code of git revision REV (default settings, numba, "
+                         "its own copy of the tree in a subprocess, the same queries) and "
+                         "print its rates beside today's")
     ap.add_argument("--configs", nargs="+", default=["default", "previous", "graph", "grid"],
                     choices=["default", "previous", "graph", "grid"],
                     help="search settings: 'default' (reactive entries), 'previous' (the "
@@ -224,6 +278,15 @@ def main(argv=None) -> int:
         finally:
             if tmp:
                 os.unlink(tmp)
+    if args.against:
+        print(f"\nrunning revision {args.against} (its own tree, a subprocess) ...", flush=True)
+        old = _against(args.against, args)
+        for size, rate in old.items():
+            print(f"{'rev ' + args.against[:10]:<17s} {size:10,d} {max(size, args.n_small):8d} "
+                  f"{rate:10,.0f}", flush=True)
+        if "numba" in backends and ("default", "numba") in best:
+            print(f"default now / revision {args.against[:10]}, numba: "
+                  f"{best['default', 'numba'] / max(old.values()):.2f} (best batch, same run)")
     for be in backends:
         if ("default", be) in best and ("previous", be) in best:
             print(f"\ndefault / previous path, {be}: "
