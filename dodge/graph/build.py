@@ -30,18 +30,56 @@ from .transitions import TransitionConfig, find_transitions
 __all__ = ["build_graph"]
 
 
+def _rss_reset() -> bool:
+    """Reset this process's peak-RSS counter (Linux ``clear_refs``); False elsewhere."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _rss_gib() -> tuple:
+    """(current RSS, peak RSS since the last reset) in GiB; NaN where unknown."""
+    cur = peak = float("nan")
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    peak = int(line.split()[1]) / 2 ** 20
+                elif line.startswith("VmRSS:"):
+                    cur = int(line.split()[1]) / 2 ** 20
+    except OSError:
+        pass
+    return cur, peak
+
+
 class _Progress:
+    """Seconds and peak resident memory of each build stage.
+
+    ``peaks[name]``: the process's peak RSS (GiB) while that stage ran (the
+    counter is reset at each stage start, Linux only; NaN elsewhere), so a
+    stage that holds a large temporary shows it even when it frees it.
+    """
+
     def __init__(self, enabled: bool):
         self.enabled = enabled
         self.times = {}
+        self.peaks = {}
+        self._rss = _rss_reset()
         self._t = time.perf_counter()
 
     def stage(self, name: str):
         now = time.perf_counter()
         self.times[name] = now - self._t
-        self._t = now
+        cur, peak = _rss_gib()
+        self.peaks[name] = peak if self._rss else float("nan")
         if self.enabled:
-            print(f"  {name:<22s} {self.times[name]:8.2f} s", flush=True)
+            print(f"  {name:<22s} {self.times[name]:8.2f} s  peak RSS {self.peaks[name]:6.2f} GiB"
+                  f" (after {cur:5.2f})", flush=True)
+        self._rss = _rss_reset()
+        self._t = time.perf_counter()
 
 
 def _action_list(motion_set, clip_index):
@@ -363,6 +401,7 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         graph.meta["entry_stats"] = attach_entries(graph, cfg)
         prog.stage("reactive entries")
     graph.meta["stage_seconds"] = prog.times
+    graph.meta["stage_peak_rss_gib"] = prog.peaks
     return graph
 
 
