@@ -175,7 +175,8 @@ def extended_points(skeleton, positions, site_positions, model: BodyModel | None
 
 
 def body_spheres(skeleton, root_pos, rotations, layout: SphereLayout | None = None,
-                 model: BodyModel | None = None, translations=None) -> np.ndarray:
+                 model: BodyModel | None = None, translations=None,
+                 block: int = 8192) -> np.ndarray:
     """Body spheres ``(F, B, 4)`` float32 (x, y, z, r metres) for frames given by FK inputs.
 
     ``root_pos (F, 3)`` and ``rotations (F, J, 4)`` in any frame (world or an
@@ -185,12 +186,19 @@ def body_spheres(skeleton, root_pos, rotations, layout: SphereLayout | None = No
     """
     model = model or BodyModel()
     layout = layout or sphere_layout(skeleton, model, translations)
-    pos, _, sites = forward_kinematics(skeleton, root_pos, rotations, translations,
-                                       end_sites=True)
-    pts = extended_points(skeleton, pos, sites, model)
+    rotations = np.asarray(rotations)
+    root_pos = np.asarray(root_pos)
+    F = rotations.shape[0]
     t = layout.t.astype(np.float64)[None, :, None]
-    centre = (1 - t) * pts[:, layout.a] + t * pts[:, layout.c]
-    out = np.empty(centre.shape[:2] + (4,), np.float32)
-    out[..., :3] = centre
+    out = np.empty((F, len(layout.a), 4), np.float32)
     out[..., 3] = layout.r[None]
+    # by blocks of frames: the float64 temporaries (FK, extended points, the
+    # sphere centres) hold ``block`` frames, not all of a graph's frames
+    for a in range(0, F, block):
+        b = min(F, a + block)
+        tr = None if translations is None else translations[a:b]
+        pos, _, sites = forward_kinematics(skeleton, root_pos[a:b], rotations[a:b], tr,
+                                           end_sites=True)
+        pts = extended_points(skeleton, pos, sites, model)
+        out[a:b, :, :3] = (1 - t) * pts[:, layout.a] + t * pts[:, layout.c]
     return out

@@ -17,7 +17,7 @@ import numpy as np
 from .. import transform2d as T2
 from ..geometry.masks import MaskConfig
 from ..motion.annotations import NO_DODGES
-from ..motion.skeleton import forward_kinematics
+from ..motion.skeleton import fk_positions
 from ..motion.units import check_units
 from . import edges as EG
 from .config import GraphConfig
@@ -346,8 +346,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     fo = arrays["frame_offsets"]
     frame_flags = np.zeros(int(fo[-1]), np.uint8)
     trans = np.nonzero(arrays["edge_kind"] == 1)[0]
-    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"],
-                                   arrays.get("frame_trans"))[0] if trans.size else None
+    local_pos = fk_positions(skel, arrays["frame_root"], arrays["frame_rot"],
+                             arrays.get("frame_trans")) if trans.size else None
     for e in range(E):
         n = int(fo[e + 1] - fo[e])
         if arrays["edge_kind"][e] == 0:

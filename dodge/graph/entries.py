@@ -372,7 +372,8 @@ def attach_entries(graph, config=None) -> dict:
     calm = calm_frames(a, fps, config.action_margin_s)
     (dedge, off, r_edge, r_frame, r_k, r_place, ch_off, ch_edge,
      r_flags) = _runups(a, fps, kmin, kmax)
-    pos = graph.local_positions().astype(np.float64)
+    # float32 (exact in the float64 kernels), cached on the graph: no float64 copy
+    pos = graph.local_positions()
     fo = a["frame_offsets"]
     ends = a["edge_end"].astype(np.float64)
     TF = int(fo[-1])
@@ -382,31 +383,43 @@ def attach_entries(graph, config=None) -> dict:
         w = np.array([float(config.joint_weights.get(n, 1.0)) for n in sk.names])
     else:
         w = np.ones(J)
-    edge_of = np.repeat(np.arange(len(fo) - 1), np.diff(fo))
-    local = np.arange(TF) - fo[edge_of]
+    edge_of = np.repeat(np.arange(len(fo) - 1, dtype=np.int64), np.diff(fo))
+    local = np.arange(TF, dtype=np.int64) - fo[edge_of]
     fo64 = fo.astype(np.int64)
-    win_a = _windows(pos, fo64, edge_of.astype(np.int64), local.astype(np.int64), nxt, ends, B,
-                     step, np.zeros((1, 4)), False)
     win_b = _windows(pos, fo64, r_edge.astype(np.int64), r_frame.astype(np.int64), nxt, ends, B,
                      step, r_place.astype(np.float64), True)
-    if len(dedge):
+    D = len(dedge)
+    k = np.full((TF, D), -1, np.int16)
+    dist = np.full((TF, D), np.inf, np.float32)
+    place = np.zeros((TF, D, 4), np.float32)
+    n_any = n_sum = 0
+    if D:
         feet = np.array([sk.index(nm) for nm in ("LeftFoot", "RightFoot", "LeftAnkle",
                                                   "RightAnkle", "lfoot", "rfoot")
                          if sk.has(nm)][:2], np.int64)
-        k, dist, place = _best_entries(win_a, calm, win_b, off, w, float(config.entry_threshold),
-                                       feet, float(config.entry_foot_slack))
-    else:
-        k = np.zeros((TF, 0), np.int16)
-        dist = np.zeros((TF, 0), np.float32)
-        place = np.zeros((TF, 0, 4), np.float32)
+        # by blocks of frames: the continuation windows (float64, S x J x 3 per
+        # frame) and the kernel's (rows, D) results only ever hold one block
+        rows = max(1024, (1 << 21) // D)
+        for g0 in range(0, TF, rows):
+            g1 = min(TF, g0 + rows)
+            win_a = _windows(pos, fo64, edge_of[g0:g1], local[g0:g1], nxt, ends, B, step,
+                             np.zeros((1, 4)), False)
+            kb, db, pb = _best_entries(win_a, calm[g0:g1], win_b, off, w,
+                                       float(config.entry_threshold), feet,
+                                       float(config.entry_foot_slack))
+            k[g0:g1], dist[g0:g1], place[g0:g1] = kb, db, pb
+            has = kb[calm[g0:g1]] >= 0
+            n_any += int(has.any(axis=1).sum())
+            n_sum += int(has.sum())
+            del win_a, kb, db, pb, has
     a.update(entry_dodge_edge=dedge, runup_offsets=off, runup_edge=r_edge, runup_frame=r_frame,
              runup_k=r_k, runup_place=r_place, runup_flags=r_flags, runup_chain_offsets=ch_off,
-             runup_chain_edge=ch_edge, entry_k=k, entry_dist=dist.astype(np.float32),
+             runup_chain_edge=ch_edge, entry_k=k, entry_dist=dist,
              entry_place=place, edge_next=nxt, frame_calm=calm)
     graph.meta["entries"] = dict(blend_frames=B, runup_frames=kmax,
                                  threshold=float(config.entry_threshold))
-    has = (k >= 0)
+    n_calm = int(calm.sum())
     return dict(dodges=int(len(dedge)), runup_frames=int(len(r_edge)),
-                calm_frames=int(calm.sum()), frames=TF,
-                share_calm_with_entry=float(has[calm].any(axis=1).mean()) if calm.any() else 0.0,
-                mean_dodges_per_frame=float(has[calm].sum(axis=1).mean()) if calm.any() else 0.0)
+                calm_frames=n_calm, frames=TF,
+                share_calm_with_entry=n_any / n_calm if n_calm else 0.0,
+                mean_dodges_per_frame=n_sum / n_calm if n_calm else 0.0)

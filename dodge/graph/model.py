@@ -49,7 +49,7 @@ import numpy as np
 from .. import transform2d as T2
 from ..geometry.body import BodyModel
 from ..geometry.masks import MaskConfig
-from ..motion.skeleton import Clip, Skeleton, forward_kinematics
+from ..motion.skeleton import Clip, Skeleton, fk_positions
 from . import edges as EG
 
 __all__ = ["MotionGraph"]
@@ -140,9 +140,9 @@ class MotionGraph:
     def local_positions(self) -> np.ndarray:
         """``(TF, J, 3)`` float32 joint positions of every edge frame in its edge's frame."""
         if self._pos_cache is None:
-            self._pos_cache = forward_kinematics(self.skeleton, self.arrays["frame_root"],
-                                                 self.arrays["frame_rot"],
-                                                 self.arrays.get("frame_trans"))[0]
+            self._pos_cache = fk_positions(self.skeleton, self.arrays["frame_root"],
+                                           self.arrays["frame_rot"],
+                                           self.arrays.get("frame_trans"))
         return self._pos_cache
 
     def path_transforms(self, edge_ids, start_transform=(0.0, 0.0, 0.0)) -> np.ndarray:

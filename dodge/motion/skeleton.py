@@ -177,6 +177,31 @@ def forward_kinematics(skeleton: Skeleton, root_pos: np.ndarray, rotations: np.n
     return tuple(out)
 
 
+def fk_positions(skeleton: Skeleton, root_pos: np.ndarray, rotations: np.ndarray,
+                 translations: np.ndarray | None = None, end_sites: bool = False,
+                 block: int = 8192):
+    """Joint positions ``(F, J, 3)`` float32 (and End Sites when ``end_sites``), by blocks.
+
+    The same numbers as :func:`forward_kinematics` (each frame is computed on
+    its own), without its ``(F, J, 3, 3)`` float64 world rotations: the
+    float64 temporaries only ever hold ``block`` frames, so the memory is
+    the float32 output plus a constant (a graph's local positions over
+    millions of frames).
+    """
+    rotations = np.asarray(rotations)
+    F, J = rotations.shape[:2]
+    pos = np.empty((F, J, 3), np.float32)
+    site = np.empty((F, J, 3), np.float32) if end_sites else None
+    for a in range(0, F, block):
+        b = min(F, a + block)
+        tr = None if translations is None else translations[a:b]
+        r = forward_kinematics(skeleton, root_pos[a:b], rotations[a:b], tr, end_sites=end_sites)
+        pos[a:b] = r[0]
+        if end_sites:
+            site[a:b] = r[2]
+    return (pos, site) if end_sites else pos
+
+
 def rest_skeleton(skeleton: Skeleton, translations: np.ndarray | None) -> Skeleton:
     """The skeleton whose offsets are the bones the motion really has.
 
