@@ -261,10 +261,12 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         for a, b in zip(nf[:-1], nf[1:]):
             origin = ground[c][a]
             rp, rot = EG.to_local(clip.root_pos[a:b], clip.rotations[a:b], origin)
-            roots.append(rp)
-            rots.append(rot)
+            # float32 at once (what the graph keeps): the pieces of every edge frame
+            # are not held twice in float64
+            roots.append(rp.astype(np.float32, copy=False))
+            rots.append(rot.astype(np.float32, copy=False))
             if has_tr:
-                trans.append(local_t[c][a:b])
+                trans.append(local_t[c][a:b].astype(np.float32, copy=False))
             ends.append(T2.compose(T2.invert(origin), ground[c][b]))
             E_src.append(node_id(c, a)); E_dst.append(node_id(c, b)); E_kind.append(0)
             E_clip.append(c); E_f0.append(a); E_clip_to.append(c); E_f_to.append(b)
@@ -278,10 +280,11 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         origin = EG.ground_frames(rp[:1], rot[:1, 0])[0]
         land = EG.ground_frames(rpb[K:K + 1], rotb[K:K + 1, 0])[0]
         lrp, lrot = EG.to_local(rp, rot, origin)
-        roots.append(lrp)
-        rots.append(lrot)
+        roots.append(lrp.astype(np.float32, copy=False))
+        rots.append(lrot.astype(np.float32, copy=False))
         if has_tr:
-            trans.append(EG.blend_translations(local_t[ca][i:i + K], local_t[cb][j:j + K]))
+            trans.append(EG.blend_translations(local_t[ca][i:i + K],
+                                               local_t[cb][j:j + K]).astype(np.float32, copy=False))
         ends.append(T2.compose(T2.invert(origin), land))
         E_src.append(node_id(ca, i)); E_dst.append(node_id(cb, j + K)); E_kind.append(1)
         E_clip.append(ca); E_f0.append(i); E_clip_to.append(cb); E_f_to.append(j)
@@ -297,14 +300,15 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         edge_frame0=np.asarray(E_f0, np.int32), edge_clip_to=np.asarray(E_clip_to, np.int32),
         edge_frame_to=np.asarray(E_f_to, np.int32), edge_cost=np.asarray(E_cost, np.float32),
         frame_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int32),
-        frame_root=np.concatenate(roots).astype(np.float32),
-        frame_rot=np.concatenate(rots).astype(np.float32),
+        frame_root=np.concatenate(roots),
+        frame_rot=np.concatenate(rots),
         edge_end=np.asarray(ends, np.float32).reshape(E, 3),
     )
     if has_tr:
-        ft = np.concatenate(trans).astype(np.float32)
+        ft = np.concatenate(trans)
         ft[:, 0] = arrays["frame_root"]
         arrays["frame_trans"] = ft
+    del roots, rots, trans, local_t, ground
 
     # 4. action flags: each action lies whole in one clip edge
     edge_dodge = np.full(E, -1, np.int32)
@@ -356,6 +360,7 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         else:
             frame_flags[fo[e]:fo[e + 1]] = frame_speed_flags(local_pos[fo[e]:fo[e + 1]][:, eff],
                                                              fps, cfg)
+    del local_pos
     arrays["frame_flags"] = frame_flags
     flags = edge_flags_of(frame_flags, fo)
     flags[arrays["edge_kind"] == 1] |= TRANSITION
