@@ -210,11 +210,13 @@ def main_large(args) -> int:
     peak = peak_rss_gib()
     print(f"\nbuild_graph on the large set ({ms.total_frames:,d} frames): {total:.1f} s, "
           f"peak RSS {peak:.2f} GiB (at the start {base:.2f} GiB)")
+    peaks = g.meta.get("stage_peak_rss_gib", {})
     for stage, sec in g.meta["stage_seconds"].items():
-        print(f"  {stage:<26s}{sec:9.2f} s")
+        print(f"  {stage:<26s}{sec:9.2f} s   peak RSS {peaks.get(stage, float('nan')):6.2f} GiB")
     s = g.summary()
     print(f"  transitions {s['transitions']} (found {s['transitions_found']}), nodes "
           f"{s['nodes']}, edges {s['edges']}, dodges kept {s['dodges_kept']}")
+    _graph_memory(g, ms.total_frames, peak, base)
     # 3. LocalCluster against local (the transition scan, the part that is distributed)
     K = GraphConfig().window_frames(args.fps)
     tcfg = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * args.fps)))
@@ -254,6 +256,39 @@ def main_large(args) -> int:
     if args.memory_frames:
         _memory_at(positions, args.fps, args.memory_frames, args.memory_tiles)
     return 0
+
+
+def _graph_memory(g, frames, peak, base, target=500_000):
+    """What the built graph holds, by what it grows with, and a linear extrapolation."""
+    a = g.arrays
+    TF = int(a["frame_offsets"][-1])
+    D = int(len(a.get("entry_dodge_edge", ())))
+    by = {"graph frames": 0, "graph frames x dodges": 0, "other": 0}
+    for v in a.values():
+        if v.ndim >= 2 and v.shape[0] == TF and D and v.shape[1] == D:
+            by["graph frames x dodges"] += v.nbytes
+        elif v.ndim >= 1 and v.shape[0] in (TF, TF + 1):
+            by["graph frames"] += v.nbytes
+        else:
+            by["other"] += v.nbytes
+    tot = sum(by.values())
+    print(f"  graph arrays {tot / 2 ** 30:.3f} GiB: {TF:,d} graph frames ({TF / frames:.2f} per "
+          f"input frame: each transition keeps its blended window), {D} enterable dodges; "
+          + ", ".join(f"{k} {v / 2 ** 20:.0f} MiB" for k, v in by.items()))
+    per = by["graph frames"] / max(1, TF)
+    per_d = by["graph frames x dodges"] / max(1, TF * max(D, 1))
+    scale = target / frames
+    g_gib = tot / 2 ** 30
+    fixed = g_gib * scale                      # graph frames grow like the input, dodges fixed
+    grown = (by["graph frames"] + by["other"] + by["graph frames x dodges"] * scale) \
+        * scale / 2 ** 30                      # ... and the dodge count grows like it too
+    print(f"  {per:.0f} B per graph frame + {per_d:.0f} B per (graph frame, dodge); the build "
+          f"peaks {peak - base:.2f} GiB above its start, {peak - g_gib:.2f} GiB above the "
+          f"graph it returns")
+    print(f"  extrapolated to {target:,d} input frames ({scale:.1f}x), graph frames growing "
+          f"like the input: graph {fixed:.2f} GiB with {D} dodges (peak about "
+          f"{fixed + peak - g_gib:.2f} GiB if the rest stays as now), {grown:.2f} GiB if "
+          f"the dodges grow like the input too (the (frames, dodges) tables: frames x dodges)")
 
 
 def _memory_at(positions, fps, frames, n_tiles):
