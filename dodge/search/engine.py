@@ -106,7 +106,9 @@ class Engine:
             fo=np.ascontiguousarray(a["frame_offsets"], np.int64),
             edge_end=self._edge_end, edge_next=np.ascontiguousarray(a["edge_next"], np.int64),
             runup_flags=a["runup_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
-            entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
+            # float32 as the graph holds it ((TF, D, 4): the largest entry table; the
+            # kernel widens each value it reads, so no float64 copy of it is made)
+            entry_place=np.ascontiguousarray(a["entry_place"], np.float32),
             entry_dodge_edge=a["entry_dodge_edge"].astype(np.int64),
             runup_off=a["runup_offsets"].astype(np.int64),
             runup_edge=a["runup_edge"].astype(np.int64),

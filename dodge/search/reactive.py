@@ -356,8 +356,9 @@ def enumerate_reactive(q_edge, q_f0, q_place, q_target, att, att_off,
         pk = cp[k]
         tau = ctau[k]
         g = cg[k]
-        ep = (entry_place[g, d, 0], entry_place[g, d, 1], entry_place[g, d, 2],
-              entry_place[g, d, 3])
+        # float64 from the graph's float32 table (exact; the engine keeps no copy)
+        ep = (np.float64(entry_place[g, d, 0]), np.float64(entry_place[g, d, 1]),
+              np.float64(entry_place[g, d, 2]), np.float64(entry_place[g, d, 3]))
         pd = _compose_pl((cpl[k, 0], cpl[k, 1], cpl[k, 2], cpl[k, 3]), ep)   # dodge edge → node
         for m in range(4):
             dplace[k, m] = pd[m]
