@@ -207,7 +207,9 @@ def main_large(args) -> int:
     t = time.perf_counter()
     g = build_graph(ms, GraphConfig())
     total = time.perf_counter() - t
-    peak = peak_rss_gib()
+    # build_graph resets the counter at each stage (its per-stage peaks): the
+    # whole build's peak is the largest of them
+    peak = max(peak_rss_gib(), g.meta.get("peak_rss_gib", float("nan")))
     print(f"\nbuild_graph on the large set ({ms.total_frames:,d} frames): {total:.1f} s, "
           f"peak RSS {peak:.2f} GiB (at the start {base:.2f} GiB)")
     peaks = g.meta.get("stage_peak_rss_gib", {})

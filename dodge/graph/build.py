@@ -60,7 +60,9 @@ class _Progress:
 
     ``peaks[name]``: the process's peak RSS (GiB) while that stage ran (the
     counter is reset at each stage start, Linux only; NaN elsewhere), so a
-    stage that holds a large temporary shows it even when it frees it.
+    stage that holds a large temporary shows it even when it frees it.  A
+    caller that reads the counter across ``build_graph`` sees only the peak
+    since the last stage: the whole build's is ``graph.meta["peak_rss_gib"]``.
     """
 
     def __init__(self, enabled: bool):
@@ -407,6 +409,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         prog.stage("reactive entries")
     graph.meta["stage_seconds"] = prog.times
     graph.meta["stage_peak_rss_gib"] = prog.peaks
+    # the whole build's peak (the counter was reset at every stage start)
+    graph.meta["peak_rss_gib"] = max(prog.peaks.values(), default=float("nan"))
     return graph
 
 
