@@ -410,25 +410,22 @@ def box_minima(x, y, z, wj, w, mx, mz, cn, ok, clip, lo, hi, K, inv_w, boxes, h,
         C = ec1 - ec0
         MA = R + K - 1
         MB = C + K - 1
-        sxx = np.empty((MA, MB))
-        sxz = np.empty((MA, MB))
-        syy = np.empty((MA, MB))
+        # frame products as small matrix products (BLAS): the box's (R+K-1) x
+        # (C+K-1) frame pairs are most of its cost (K-1 frames past each side)
+        wxa = np.empty((MA, J))
+        wza = np.empty((MA, J))
+        wya = np.empty((MA, J))
         for a in range(MA):
-            fa = er0 + a
-            for q in range(MB):
-                fb = ec0 + q
-                axx = 0.0
-                axz = 0.0
-                ayy = 0.0
-                for jj in range(J):
-                    xa = wj[jj] * x[fa, jj]
-                    za = wj[jj] * z[fa, jj]
-                    axx += xa * x[fb, jj] + za * z[fb, jj]
-                    axz += xa * z[fb, jj] - za * x[fb, jj]
-                    ayy += wj[jj] * y[fa, jj] * y[fb, jj]
-                sxx[a, q] = axx
-                sxz[a, q] = axz
-                syy[a, q] = ayy
+            for jj in range(J):
+                wxa[a, jj] = wj[jj] * x[er0 + a, jj]
+                wza[a, jj] = wj[jj] * z[er0 + a, jj]
+                wya[a, jj] = wj[jj] * y[er0 + a, jj]
+        xb = np.ascontiguousarray(x[ec0:ec0 + MB].T)
+        zb = np.ascontiguousarray(z[ec0:ec0 + MB].T)
+        yb = np.ascontiguousarray(y[ec0:ec0 + MB].T)
+        sxx = np.dot(wxa, xb) + np.dot(wza, zb)
+        sxz = np.dot(wxa, zb) - np.dot(wza, xb)
+        syy = np.dot(wya, yb)
         D = np.empty((R, C), np.float32)
         ux = np.empty((R, C))
         uz = np.empty((R, C))
