@@ -472,13 +472,20 @@ def box_minima(x, y, z, wj, w, mx, mz, cn, ok, clip, lo, hi, K, inv_w, boxes, h,
                 qlo = max(max(lo[gj], gj - n), ec0) - ec0
                 qhi = min(min(hi[gj], gj + n), ec1 - 1) - ec0
                 good = True
-                for rr in range(ilo, ihi + 1):
-                    for qq in range(qlo, qhi + 1):
+                # the 3 x 3 around it first (inside the ±n box): most entries of a
+                # smooth matrix are not minima and show it there; same answer
+                for rr in range(max(ilo, i - 1), min(ihi, i + 1) + 1):
+                    for qq in range(max(qlo, q - 1), min(qhi, q + 1) + 1):
                         if D[rr, qq] < v:
                             good = False
+                if good:
+                    for rr in range(ilo, ihi + 1):
+                        for qq in range(qlo, qhi + 1):
+                            if D[rr, qq] < v:
+                                good = False
+                                break
+                        if not good:
                             break
-                    if not good:
-                        break
                 if good:
                     if c < cap:
                         out_i[b, c] = gi
