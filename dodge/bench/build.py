@@ -49,6 +49,10 @@ def main(argv=None) -> int:
                     help="--large: LocalCluster worker processes (0: skip the cluster run)")
     ap.add_argument("--coarse-fps", type=float, nargs="*", default=[30.0],
                     help="--large: coarse-to-fine rates to compare with the native scan")
+    ap.add_argument("--coarse-seed-n", type=int, nargs="*", default=[0],
+                    help="--large: seed neighbourhoods of the coarse minima, coarse frames "
+                         "(0: the default rule, the native span; smaller: more seeds, higher "
+                         "recall); each is run at every --coarse-fps")
     ap.add_argument("--cmu16", action="store_true",
                     help="--large: also the distance table and scan on CMU subject 16")
     ap.add_argument("--max-pairs", type=int, default=0,

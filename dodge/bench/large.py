@@ -243,16 +243,27 @@ def main_large(args) -> int:
         print(f"transition scan: local {t_local:.2f} s, LocalCluster({args.workers} processes "
               f"x 1 thread, after a warm-up) {t_remote:.2f} s ({t_local / t_remote:.2f}x), "
               f"identical: {same}")
-    # 4. coarse to fine
-    for cf in args.coarse_fps:
+    # 4. coarse to fine (the large set; CMU subject 16 at 120 fps too with --cmu16)
+    sets = [("large set", positions, args.fps, tcfg, local, t_local)]
+    if args.cmu16:
+        cfg16 = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * fps16)))
         t = time.perf_counter()
-        co = find_transitions_coarse(positions, args.fps, tcfg, cf)
-        t_co = time.perf_counter() - t
-        a, b = set(local.as_tuples()), set(co.as_tuples())
-        print(f"coarse to fine at {cf:g} fps (step {co.stats['coarse_step']}): {t_co:.2f} s vs "
-              f"native {t_local:.2f} s ({t_local / t_co:.2f}x); finds {len(a & b)}/{len(a)} "
-              f"= {100 * len(a & b) / max(1, len(a)):.1f}% of the native transitions; "
-              f"{len(b - a)} of its {len(b)} are not native ones")
+        nat16 = find_transitions(pos16, fps16, cfg16)
+        sets.append(("CMU subject 16", pos16, fps16, cfg16, nat16, time.perf_counter() - t))
+    for label, pos_, fps_, cfg_, nat, t_nat in sets:
+        for cf in args.coarse_fps:
+            for sn in getattr(args, "coarse_seed_n", None) or [0]:
+                kw = {"seed_neighbourhood": int(sn)} if sn else {}
+                t = time.perf_counter()
+                co = find_transitions_coarse(pos_, fps_, cfg_, cf, **kw)
+                t_co = time.perf_counter() - t
+                a, b = set(nat.as_tuples()), set(co.as_tuples())
+                print(f"[{label}] coarse to fine at {cf:g} fps (step "
+                      f"{co.stats['coarse_step']}, seed neighbourhood "
+                      f"{sn if sn else 'default'}): {t_co:.2f} s vs native {t_nat:.2f} s "
+                      f"({t_nat / t_co:.2f}x); finds {len(a & b)}/{len(a)} "
+                      f"= {100 * len(a & b) / max(1, len(a)):.1f}% of the native transitions; "
+                      f"{len(b - a)} of its {len(b)} are not native ones")
     del K
     # 5. memory of the tile scan at a given frame count (tiles of a repeated library)
     if args.memory_frames:
