@@ -223,3 +223,37 @@ def test_cli_build_with_a_scheduler_writes_the_local_graph(client, tmp_path, cap
     assert local.summary()["transitions"] > 0
     for k, v in local.arrays.items():
         np.testing.assert_array_equal(remote.arrays[k], v, err_msg=k)
+
+
+# ---------------------------------------------------------------- bounded memory after the scan
+
+
+def test_blocked_fk_and_spheres_equal_the_whole_arrays():
+    """``fk_positions`` and ``body_spheres`` by blocks give the same bits as one
+    call over every frame (each frame is computed on its own)."""
+    from dodge.datasets.synthetic import synthetic_boxer_clips
+    from dodge.geometry.body import body_spheres
+    from dodge.motion.skeleton import fk_positions, forward_kinematics
+    c = synthetic_boxer_clips(seed=0, fps=30)[0][0]
+    root, rot = c.root_pos[:500], c.rotations[:500]
+    pos, _, site = forward_kinematics(c.skeleton, root, rot, end_sites=True)
+    bp, bs = fk_positions(c.skeleton, root, rot, end_sites=True, block=37)
+    assert np.array_equal(bp, pos) and np.array_equal(bs, site, equal_nan=True)
+    assert np.array_equal(fk_positions(c.skeleton, root, rot, block=64), pos)
+    whole = body_spheres(c.skeleton, root, rot, block=10 ** 6)
+    assert np.array_equal(body_spheres(c.skeleton, root, rot, block=29), whole)
+
+
+def test_build_reports_peak_memory_per_stage():
+    from dodge.graph.build import build_graph
+    from dodge.graph.config import GraphConfig
+    from dodge.motionset import MotionSet
+    from dodge.annotations import load_annotations
+    from dodge.datasets.synthetic import synthetic_boxer_clips
+    clips, doc = synthetic_boxer_clips(seed=1, fps=30)
+    ms = MotionSet.from_clips(clips, load_annotations(doc, clips={c.name: c for c in clips}))
+    g = build_graph(ms, GraphConfig())
+    peaks = g.meta["stage_peak_rss_gib"]
+    assert set(peaks) == set(g.meta["stage_seconds"])
+    if all(np.isfinite(v) for v in peaks.values()):  # Linux
+        assert g.meta["peak_rss_gib"] == max(peaks.values()) > 0
