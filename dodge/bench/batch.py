@@ -57,8 +57,7 @@ def _rate(engine, states, attacks, size, n):
     t0 = time.perf_counter()
     for a in range(0, n, size):
         b = min(a + size, n)
-        found += int(engine.dodge_batch(states[a:b],
-                                        AttackBatch(ab.spheres[a:b], ab.counts[a:b])).found.sum())
+        found += int(engine.dodge_batch(states[a:b], ab[a:b]).found.sum())
     return n / (time.perf_counter() - t0), found / n
 
 
@@ -142,7 +141,7 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", nargs="+", default=["default", "previous", "graph", "grid"],
                     choices=["default", "previous", "graph", "grid"],
                     help="search settings: 'default' (reactive entries), 'previous' (the "
-                         "default search without issue 13's distance bounds and threads), "
+                         "default search in one thread of blocks, as it ran before), "
                          "'graph' (the search through nodes: grid, full enumeration when all "
                          "of the grid's candidates fail) and 'grid' (the paper's: full "
                          "enumeration only when the grid has none)")
@@ -161,9 +160,11 @@ def main(argv=None) -> int:
     from ..search.config import SearchConfig
     # default: the reactive search; graph: the search through nodes as it was the default
     # before reactive entries; grid: the paper's grid settings
-    # previous: the default search as it ran before issue 13's batch work (every safe
-    # candidate's exact distance, one thread of blocks with the parallel kernels)
-    configs = {"default": SearchConfig(), "previous": SearchConfig(bound=False),
+    # previous: the default search run as it ran before the batch work of issue 13: one
+    # thread of blocks with the parallel kernels (the kernels and the enumeration are
+    # today's, so the ratio shows what the threads of blocks add; docs/batch.md has the
+    # figures of the code before)
+    configs = {"default": SearchConfig(), "previous": SearchConfig(),
                "graph": SearchConfig(entries=False),
                "grid": SearchConfig(fallback="on_empty", entries=False)}
     print(f"\n{'settings':<8s} {'back end':<8s} {'batch size':>10s} {'queries':>8s} "
@@ -234,6 +235,6 @@ def main(argv=None) -> int:
     print()
     for (cname, be), rate in best.items():
         print(f"best batch throughput, {cname} settings, {be}: {rate:,.0f} attacks/s")
-    print("(goal, issue 13: >= 50,000 attacks/s for batches of 10,000 with the default "
+    print("(goal: >= 50,000 attacks/s for batches of 10,000 with the default "
           "settings on numba, >= 20x the loop)")
     return 0
