@@ -207,14 +207,18 @@ def main_large(args) -> int:
     t = time.perf_counter()
     g = build_graph(ms, GraphConfig())
     total = time.perf_counter() - t
-    peak = peak_rss_gib()
+    # build_graph resets the counter at each stage (its per-stage peaks): the
+    # whole build's peak is the largest of them
+    peak = max(peak_rss_gib(), g.meta.get("peak_rss_gib", float("nan")))
     print(f"\nbuild_graph on the large set ({ms.total_frames:,d} frames): {total:.1f} s, "
           f"peak RSS {peak:.2f} GiB (at the start {base:.2f} GiB)")
+    peaks = g.meta.get("stage_peak_rss_gib", {})
     for stage, sec in g.meta["stage_seconds"].items():
-        print(f"  {stage:<26s}{sec:9.2f} s")
+        print(f"  {stage:<26s}{sec:9.2f} s   peak RSS {peaks.get(stage, float('nan')):6.2f} GiB")
     s = g.summary()
     print(f"  transitions {s['transitions']} (found {s['transitions_found']}), nodes "
           f"{s['nodes']}, edges {s['edges']}, dodges kept {s['dodges_kept']}")
+    _graph_memory(g, ms.total_frames, peak, base)
     # 3. LocalCluster against local (the transition scan, the part that is distributed)
     K = GraphConfig().window_frames(args.fps)
     tcfg = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * args.fps)))
@@ -239,21 +243,65 @@ def main_large(args) -> int:
         print(f"transition scan: local {t_local:.2f} s, LocalCluster({args.workers} processes "
               f"x 1 thread, after a warm-up) {t_remote:.2f} s ({t_local / t_remote:.2f}x), "
               f"identical: {same}")
-    # 4. coarse to fine
-    for cf in args.coarse_fps:
+    # 4. coarse to fine (the large set; CMU subject 16 at 120 fps too with --cmu16)
+    sets = [("large set", positions, args.fps, tcfg, local, t_local)]
+    if args.cmu16:
+        cfg16 = TransitionConfig(threshold=0.10, neighbourhood=int(round(0.5 * fps16)))
         t = time.perf_counter()
-        co = find_transitions_coarse(positions, args.fps, tcfg, cf)
-        t_co = time.perf_counter() - t
-        a, b = set(local.as_tuples()), set(co.as_tuples())
-        print(f"coarse to fine at {cf:g} fps (step {co.stats['coarse_step']}): {t_co:.2f} s vs "
-              f"native {t_local:.2f} s ({t_local / t_co:.2f}x); finds {len(a & b)}/{len(a)} "
-              f"= {100 * len(a & b) / max(1, len(a)):.1f}% of the native transitions; "
-              f"{len(b - a)} of its {len(b)} are not native ones")
+        nat16 = find_transitions(pos16, fps16, cfg16)
+        sets.append(("CMU subject 16", pos16, fps16, cfg16, nat16, time.perf_counter() - t))
+    for label, pos_, fps_, cfg_, nat, t_nat in sets:
+        for cf in args.coarse_fps:
+            for sn in getattr(args, "coarse_seed_n", None) or [0]:
+                kw = {"seed_neighbourhood": int(sn)} if sn else {}
+                t = time.perf_counter()
+                co = find_transitions_coarse(pos_, fps_, cfg_, cf, **kw)
+                t_co = time.perf_counter() - t
+                a, b = set(nat.as_tuples()), set(co.as_tuples())
+                print(f"[{label}] coarse to fine at {cf:g} fps (step "
+                      f"{co.stats['coarse_step']}, seed neighbourhood "
+                      f"{sn if sn else 'default'}): {t_co:.2f} s vs native {t_nat:.2f} s "
+                      f"({t_nat / t_co:.2f}x); finds {len(a & b)}/{len(a)} "
+                      f"= {100 * len(a & b) / max(1, len(a)):.1f}% of the native transitions; "
+                      f"{len(b - a)} of its {len(b)} are not native ones")
     del K
     # 5. memory of the tile scan at a given frame count (tiles of a repeated library)
     if args.memory_frames:
         _memory_at(positions, args.fps, args.memory_frames, args.memory_tiles)
     return 0
+
+
+def _graph_memory(g, frames, peak, base, target=500_000):
+    """What the built graph holds, by what it grows with, and a linear extrapolation."""
+    a = g.arrays
+    TF = int(a["frame_offsets"][-1])
+    D = int(len(a.get("entry_dodge_edge", ())))
+    by = {"graph frames": 0, "graph frames x dodges": 0, "other": 0}
+    for v in a.values():
+        if v.ndim >= 2 and v.shape[0] == TF and D and v.shape[1] == D:
+            by["graph frames x dodges"] += v.nbytes
+        elif v.ndim >= 1 and v.shape[0] in (TF, TF + 1):
+            by["graph frames"] += v.nbytes
+        else:
+            by["other"] += v.nbytes
+    tot = sum(by.values())
+    print(f"  graph arrays {tot / 2 ** 30:.3f} GiB: {TF:,d} graph frames ({TF / frames:.2f} per "
+          f"input frame: each transition keeps its blended window), {D} enterable dodges; "
+          + ", ".join(f"{k} {v / 2 ** 20:.0f} MiB" for k, v in by.items()))
+    per = by["graph frames"] / max(1, TF)
+    per_d = by["graph frames x dodges"] / max(1, TF * max(D, 1))
+    scale = target / frames
+    g_gib = tot / 2 ** 30
+    fixed = g_gib * scale                      # graph frames grow like the input, dodges fixed
+    grown = (by["graph frames"] + by["other"] + by["graph frames x dodges"] * scale) \
+        * scale / 2 ** 30                      # ... and the dodge count grows like it too
+    print(f"  {per:.0f} B per graph frame + {per_d:.0f} B per (graph frame, dodge); the build "
+          f"peaks {peak - base:.2f} GiB above its start, {peak - g_gib:.2f} GiB above the "
+          f"graph it returns")
+    print(f"  extrapolated to {target:,d} input frames ({scale:.1f}x), graph frames growing "
+          f"like the input: graph {fixed:.2f} GiB with {D} dodges (peak about "
+          f"{fixed + peak - g_gib:.2f} GiB if the rest stays as now), {grown:.2f} GiB if "
+          f"the dodges grow like the input too (the (frames, dodges) tables: frames x dodges)")
 
 
 def _memory_at(positions, fps, frames, n_tiles):

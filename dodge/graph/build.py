@@ -17,7 +17,7 @@ import numpy as np
 from .. import transform2d as T2
 from ..geometry.masks import MaskConfig
 from ..motion.annotations import NO_DODGES
-from ..motion.skeleton import forward_kinematics
+from ..motion.skeleton import fk_positions
 from ..motion.units import check_units
 from . import edges as EG
 from .config import GraphConfig
@@ -30,18 +30,58 @@ from .transitions import TransitionConfig, find_transitions
 __all__ = ["build_graph"]
 
 
+def _rss_reset() -> bool:
+    """Reset this process's peak-RSS counter (Linux ``clear_refs``); False elsewhere."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _rss_gib() -> tuple:
+    """(current RSS, peak RSS since the last reset) in GiB; NaN where unknown."""
+    cur = peak = float("nan")
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    peak = int(line.split()[1]) / 2 ** 20
+                elif line.startswith("VmRSS:"):
+                    cur = int(line.split()[1]) / 2 ** 20
+    except OSError:
+        pass
+    return cur, peak
+
+
 class _Progress:
+    """Seconds and peak resident memory of each build stage.
+
+    ``peaks[name]``: the process's peak RSS (GiB) while that stage ran (the
+    counter is reset at each stage start, Linux only; NaN elsewhere), so a
+    stage that holds a large temporary shows it even when it frees it.  A
+    caller that reads the counter across ``build_graph`` sees only the peak
+    since the last stage: the whole build's is ``graph.meta["peak_rss_gib"]``.
+    """
+
     def __init__(self, enabled: bool):
         self.enabled = enabled
         self.times = {}
+        self.peaks = {}
+        self._rss = _rss_reset()
         self._t = time.perf_counter()
 
     def stage(self, name: str):
         now = time.perf_counter()
         self.times[name] = now - self._t
-        self._t = now
+        cur, peak = _rss_gib()
+        self.peaks[name] = peak if self._rss else float("nan")
         if self.enabled:
-            print(f"  {name:<22s} {self.times[name]:8.2f} s", flush=True)
+            print(f"  {name:<22s} {self.times[name]:8.2f} s  peak RSS {self.peaks[name]:6.2f} GiB"
+                  f" (after {cur:5.2f})", flush=True)
+        self._rss = _rss_reset()
+        self._t = time.perf_counter()
 
 
 def _action_list(motion_set, clip_index):
@@ -223,10 +263,12 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         for a, b in zip(nf[:-1], nf[1:]):
             origin = ground[c][a]
             rp, rot = EG.to_local(clip.root_pos[a:b], clip.rotations[a:b], origin)
-            roots.append(rp)
-            rots.append(rot)
+            # float32 at once (what the graph keeps): the pieces of every edge frame
+            # are not held twice in float64
+            roots.append(rp.astype(np.float32, copy=False))
+            rots.append(rot.astype(np.float32, copy=False))
             if has_tr:
-                trans.append(local_t[c][a:b])
+                trans.append(local_t[c][a:b].astype(np.float32, copy=False))
             ends.append(T2.compose(T2.invert(origin), ground[c][b]))
             E_src.append(node_id(c, a)); E_dst.append(node_id(c, b)); E_kind.append(0)
             E_clip.append(c); E_f0.append(a); E_clip_to.append(c); E_f_to.append(b)
@@ -240,10 +282,11 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         origin = EG.ground_frames(rp[:1], rot[:1, 0])[0]
         land = EG.ground_frames(rpb[K:K + 1], rotb[K:K + 1, 0])[0]
         lrp, lrot = EG.to_local(rp, rot, origin)
-        roots.append(lrp)
-        rots.append(lrot)
+        roots.append(lrp.astype(np.float32, copy=False))
+        rots.append(lrot.astype(np.float32, copy=False))
         if has_tr:
-            trans.append(EG.blend_translations(local_t[ca][i:i + K], local_t[cb][j:j + K]))
+            trans.append(EG.blend_translations(local_t[ca][i:i + K],
+                                               local_t[cb][j:j + K]).astype(np.float32, copy=False))
         ends.append(T2.compose(T2.invert(origin), land))
         E_src.append(node_id(ca, i)); E_dst.append(node_id(cb, j + K)); E_kind.append(1)
         E_clip.append(ca); E_f0.append(i); E_clip_to.append(cb); E_f_to.append(j)
@@ -259,14 +302,15 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         edge_frame0=np.asarray(E_f0, np.int32), edge_clip_to=np.asarray(E_clip_to, np.int32),
         edge_frame_to=np.asarray(E_f_to, np.int32), edge_cost=np.asarray(E_cost, np.float32),
         frame_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int32),
-        frame_root=np.concatenate(roots).astype(np.float32),
-        frame_rot=np.concatenate(rots).astype(np.float32),
+        frame_root=np.concatenate(roots),
+        frame_rot=np.concatenate(rots),
         edge_end=np.asarray(ends, np.float32).reshape(E, 3),
     )
     if has_tr:
-        ft = np.concatenate(trans).astype(np.float32)
+        ft = np.concatenate(trans)
         ft[:, 0] = arrays["frame_root"]
         arrays["frame_trans"] = ft
+    del roots, rots, trans, local_t, ground
 
     # 4. action flags: each action lies whole in one clip edge
     edge_dodge = np.full(E, -1, np.int32)
@@ -308,8 +352,8 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
     fo = arrays["frame_offsets"]
     frame_flags = np.zeros(int(fo[-1]), np.uint8)
     trans = np.nonzero(arrays["edge_kind"] == 1)[0]
-    local_pos = forward_kinematics(skel, arrays["frame_root"], arrays["frame_rot"],
-                                   arrays.get("frame_trans"))[0] if trans.size else None
+    local_pos = fk_positions(skel, arrays["frame_root"], arrays["frame_rot"],
+                             arrays.get("frame_trans")) if trans.size else None
     for e in range(E):
         n = int(fo[e + 1] - fo[e])
         if arrays["edge_kind"][e] == 0:
@@ -318,6 +362,7 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         else:
             frame_flags[fo[e]:fo[e + 1]] = frame_speed_flags(local_pos[fo[e]:fo[e + 1]][:, eff],
                                                              fps, cfg)
+    del local_pos
     arrays["frame_flags"] = frame_flags
     flags = edge_flags_of(frame_flags, fo)
     flags[arrays["edge_kind"] == 1] |= TRANSITION
@@ -363,6 +408,9 @@ def build_graph(motion_set, config: GraphConfig | None = None, progress: bool = 
         graph.meta["entry_stats"] = attach_entries(graph, cfg)
         prog.stage("reactive entries")
     graph.meta["stage_seconds"] = prog.times
+    graph.meta["stage_peak_rss_gib"] = prog.peaks
+    # the whole build's peak (the counter was reset at every stage start)
+    graph.meta["peak_rss_gib"] = max(prog.peaks.values(), default=float("nan"))
     return graph
 
 

@@ -21,7 +21,7 @@ class ReactiveData:
     ``fo (E+1,)`` frame offsets; ``edge_end (E, 3)``; ``edge_next (E,)``;
     ``runup_flags``; ``frame_root (TF, 3)`` metres; the valid entries of every frame
     as CSR ``ek_off (TF+1,)``, ``ek_d`` (dodge index), ``ek_k`` (run-up frame index);
-    ``entry_place (TF, D, 4)``; ``entry_dodge_edge (D,)``; run-ups CSR over dodges
+    ``entry_place (TF, D, 4)`` float32; ``entry_dodge_edge (D,)``; run-ups CSR over dodges
     ``runup_off (D+1,)``, ``runup_edge``, ``runup_frame``, ``runup_k`` (frames before the
     dodge), ``runup_place (R, 4)``; run-up edge chains CSR ``chain_off``, ``chain_edge``;
     ``dodge_t (E, 2)`` seconds; ``reach``/``top`` metres (the body's horizontal reach

@@ -124,7 +124,9 @@ class Engine:
             runup_flags=a["runup_flags"], frame_root=np.ascontiguousarray(a["frame_root"]),
             ek_off=np.searchsorted(fr, np.arange(ek.shape[0] + 1)).astype(np.int64),
             ek_d=dd.astype(np.int64), ek_k=ek[fr, dd].astype(np.int64),
-            entry_place=np.ascontiguousarray(a["entry_place"], np.float64),
+            # float32 as the graph holds it ((TF, D, 4): the largest entry table; the
+            # kernel widens each value it reads, so no float64 copy of it is made)
+            entry_place=np.ascontiguousarray(a["entry_place"], np.float32),
             entry_dodge_edge=a["entry_dodge_edge"].astype(np.int64),
             runup_off=a["runup_offsets"].astype(np.int64),
             runup_edge=a["runup_edge"].astype(np.int64),
