@@ -75,7 +75,7 @@ def avoid_pixels(avoid_masks: np.ndarray, mask_cfg) -> tuple:
     return np.asarray(offs, np.int64), data
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _cells_of_paths(prefix, mask_of_path, px_offsets, px, cell, half, nx, ny, slab_h, y0):
     """(cell, path) pairs covered by each path's placed avoid region (unique per path)."""
     n_cells = nx * nx * ny
@@ -177,7 +177,7 @@ def grid_path_table(a) -> PathTable:
                                                  "t_pre", "s_up", "s_down", "prefix", "total")))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _touched_nearest(att, node_cells, cell, half, nx, ny):
     """Index into ``node_cells`` of the touched non-empty cell nearest the character, or -1.
 
@@ -202,7 +202,7 @@ def grid_candidates(a, node: int, att_node: np.ndarray, grid: GridConfig) -> np.
     return a["grid_cell_paths"][co[c]:co[c + 1]]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _touched_nearest_batch(att, att_off, nodes, node_offsets, cells, cell, half, nx, ny, out):
     """:func:`_touched_nearest` for every query: ``out[i]`` global cell row or -1."""
     for i in range(nodes.shape[0]):
@@ -212,7 +212,7 @@ def _touched_nearest_batch(att, att_off, nodes, node_offsets, cells, cell, half,
         out[i] = lo + j if j >= 0 else -1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _touched_cells(att, node_cells, cell, half, nx, ny):
     """Every touched non-empty cell of ``node_cells``: ``(indices, keys)`` nearest first.
 
@@ -256,7 +256,7 @@ def _touched_cells(att, node_cells, cell, half, nx, ny):
     return idx[:m][order], key[:m][order]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _timed_batch(att, att_off, nodes, node_offsets, cells, cell_offsets, cell_paths, cell, half,
                  nx, ny, lead, lead_up, lead_down, target, t_pre, s_up, s_down, dodge_edge,
                  dodge_off, p_min, p_max, tol, max_cells):

@@ -98,7 +98,7 @@ class PathTable:
                          truncated=any(t.truncated for t in tables))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _compose(ax, az, ayaw, bx, bz, byaw):
     c = np.cos(ayaw)
     s = np.sin(ayaw)
@@ -109,7 +109,7 @@ def _compose(ax, az, ayaw, bx, bz, byaw):
     return x, z, y
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _key(a, t, up, dn, x, z, yaw, fps, qm, qyaw):
     """64-bit mixed key of a quantised prefix state."""
     vals = np.empty(7, np.int64)
@@ -127,7 +127,7 @@ def _key(a, t, up, dn, x, z, yaw, fps, qm, qyaw):
     return h | np.uint64(1)   # never 0: 0 marks an empty slot
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _seen(table, key):
     """Insert ``key`` into the open-addressing set ``table``; True if it was there.
 
@@ -147,7 +147,7 @@ def _seen(table, key):
         i = (i + np.uint64(1)) & mask
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _record(count, n, dodge, total, depth, stack_edge, t_at, up_at, dn_at, px, pz, pyaw,
             o_edges, o_len, o_dodge, o_tpre, o_up, o_down, o_prefix, o_total):
     """Write path ``count``: the first ``n`` stacked edges and the prefix state at ``depth``."""
@@ -164,7 +164,7 @@ def _record(count, n, dodge, total, depth, stack_edge, t_at, up_at, dn_at, px, p
     o_total[count] = total
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _dfs(start, out_offsets, out_edges, edge_dst, edge_dur, edge_dodge, edge_flags, edge_end,
          horizon, max_depth, max_paths, want_plain, want_dodge, dedupe, fps, qm, qyaw, seen,
          t_plain, target, lead_fast, lead_slow, p_min, p_max, dodge_off, tol,

@@ -33,7 +33,7 @@ def _sphere_min(att, k, body, q):
     return best
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _closest(att, att_off, body):
     """Per query: index (global row) of the attack sphere nearest the body, and the distance.
 

@@ -46,7 +46,7 @@ def solve_one(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, 
     return pk, OK
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def solve_p(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_min, p_max,
             tol):
     """Speed ratio of each candidate: ``(p (n,), code (n,) int8)``.
@@ -68,7 +68,7 @@ def solve_p(lead, lead_up, lead_down, t_pre, s_up, s_down, dodge_off, target, p_
     return p, code
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _place(c, s, tx, tz, e0, e1, e2):
     """Compose placement (c, s, tx, tz) with an end transform (dx, dz, dyaw)."""
     x = c * e0 + s * e1 + tx
@@ -104,7 +104,7 @@ class Timelines(NamedTuple):
     end_t: np.ndarray
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def build_timelines(path_offsets, path_edges, p, edge_dur, edge_flags, edge_end, fps,
                     cur_edge, cur_f0, lead, cur_place, dodge_t, dodge_of_path):
     # the rest of the current edge is retimed like the prefix edges (by its flags)
