@@ -22,6 +22,18 @@ OUT = Path(__file__).resolve().parent / "data" / "reference_batch.npz"
 N, SEED = 600, 23
 
 
+def graph_sha(g) -> str:
+    """SHA-256 of every array of graph ``g`` (names, dtypes, shapes, bytes): equal only for a
+    bit-identical build (another CPU's BLAS or SIMD trigonometry may round differently)."""
+    import hashlib
+    h = hashlib.sha256()
+    for k in sorted(g.arrays):
+        a = np.ascontiguousarray(g.arrays[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def main(argv=None) -> int:
     from dodge.attacks import AttackBatch
     from dodge.demo import random_queries
@@ -46,7 +58,8 @@ def main(argv=None) -> int:
     st = states_arrays(states)
     d = {"res_" + k: v for k, v in pack(res).items()}
     np.savez_compressed(OUT, q_edge=st["edge"], q_time=st["time"], q_transform=st["transform"],
-                        q_spheres=ab.spheres, q_counts=ab.counts, **d)
+                        q_spheres=ab.spheres, q_counts=ab.counts,
+                        graph_sha=np.array(graph_sha(g)), **d)
     print(f"wrote {OUT}: {N} queries, {int(res.found.sum())} safe, "
           f"{int((res.kind == 1).sum())} dodges")
     return 0
