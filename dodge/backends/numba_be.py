@@ -371,8 +371,10 @@ def _locate(att, k, slo, shi, st0, se, e_off, sf0, srate, jhint):
 
 
 @njit(cache=True, inline="always")
-def _lower_bound(att, k, g0, g1, w, pl, bounds):
-    """Exact lower bound of sphere ``k``'s distance to the body (frame bounding spheres)."""
+def _frame_bound_placed(g0, g1, w, pl, bounds):
+    """The body's bounding sphere between frames ``g0`` and ``g1`` (weight ``w``), placed by
+    ``pl``: ``(x, y, z, radius)`` in the query frame.  Valid for every interpolated body
+    sphere: the interpolated centre, grown by the larger radius and the centres' gap."""
     c, s, tx, tz = np.float64(pl[0]), np.float64(pl[1]), np.float64(pl[2]), np.float64(pl[3])
     bx = (1.0 - w) * bounds[g0, 0] + w * bounds[g1, 0]
     by = (1.0 - w) * bounds[g0, 1] + w * bounds[g1, 1]
@@ -380,24 +382,14 @@ def _lower_bound(att, k, g0, g1, w, pl, bounds):
     bR = max(bounds[g0, 3], bounds[g1, 3]) + math.sqrt(
         (bounds[g1, 0] - bounds[g0, 0]) ** 2 + (bounds[g1, 1] - bounds[g0, 1]) ** 2
         + (bounds[g1, 2] - bounds[g0, 2]) ** 2)
-    BX = c * bx + s * bz + tx
-    BZ = -s * bx + c * bz + tz
-    return (math.sqrt((att[k, 0] - BX) ** 2 + (att[k, 1] - by) ** 2 + (att[k, 2] - BZ) ** 2)
-            - bR - att[k, 3])
+    return c * bx + s * bz + tx, by, -s * bx + c * bz + tz, bR
 
 
 @njit(cache=True, inline="always")
 def _bound_exceeds(att, k, g0, g1, w, pl, bounds, lim):
-    """Whether :func:`_lower_bound` exceeds ``lim``, decided on squared distances."""
-    c, s, tx, tz = np.float64(pl[0]), np.float64(pl[1]), np.float64(pl[2]), np.float64(pl[3])
-    bx = (1.0 - w) * bounds[g0, 0] + w * bounds[g1, 0]
-    by = (1.0 - w) * bounds[g0, 1] + w * bounds[g1, 1]
-    bz = (1.0 - w) * bounds[g0, 2] + w * bounds[g1, 2]
-    bR = max(bounds[g0, 3], bounds[g1, 3]) + math.sqrt(
-        (bounds[g1, 0] - bounds[g0, 0]) ** 2 + (bounds[g1, 1] - bounds[g0, 1]) ** 2
-        + (bounds[g1, 2] - bounds[g0, 2]) ** 2)
-    BX = c * bx + s * bz + tx
-    BZ = -s * bx + c * bz + tz
+    """Whether sphere ``k``'s distance to the frame bound (a lower bound of its distance to
+    the body) exceeds ``lim``, decided on squared distances (no sqrt)."""
+    BX, by, BZ, bR = _frame_bound_placed(g0, g1, w, pl, bounds)
     m = lim + bR + att[k, 3]
     return m < 0.0 or ((att[k, 0] - BX) ** 2 + (att[k, 1] - by) ** 2
                        + (att[k, 2] - BZ) ** 2) > m * m
