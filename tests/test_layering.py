@@ -8,8 +8,8 @@ it only moves the failure from import time to call time).
 Layers, bottom to top:
 
 0. foundation modules anyone may import: ``dodge.errors``, ``dodge._atomic``,
-   ``dodge._paths``, ``dodge._csr``, ``dodge.transform2d``, ``dodge.kernel_cache``, and the
-   package root ``dodge`` itself for ``__version__`` (its public names are
+   ``dodge._paths``, ``dodge._csr``, ``dodge._rss``, ``dodge.transform2d``,
+   ``dodge.kernel_cache``, and the package root ``dodge`` itself for ``__version__`` (its public names are
    lazy and resolved to their modules below);
 1. ``dodge.motion`` (skeletons, BVH, ops, annotations);
 2. ``dodge.geometry`` (body spheres, slab masks);
@@ -42,6 +42,7 @@ MODULE_LAYER = {
     "dodge._atomic": 0,
     "dodge._paths": 0,
     "dodge._csr": 0,
+    "dodge._rss": 0,
     "dodge.transform2d": 0,
     "dodge.kernel_cache": 0,
     "dodge.attacks": 5,

@@ -29,28 +29,19 @@ from pathlib import Path
 
 import numpy as np
 
+from .._rss import reset_peak, rss_gib
+
 __all__ = ["assemble", "main_large", "peak_rss_reset", "peak_rss_gib"]
 
 
 def peak_rss_reset() -> bool:
     """Reset the kernel's peak-RSS counter of this process (Linux); False elsewhere."""
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
+    return reset_peak()
 
 
 def peak_rss_gib() -> float:
     """Peak resident set size (VmHWM) in GiB since the last reset; NaN where unknown."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 2 ** 20
-    except OSError:
-        pass
-    return float("nan")
+    return rss_gib()[1]
 
 
 def assemble(mocap: Path, minutes: float, fps: float = 60.0):

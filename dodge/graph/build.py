@@ -15,6 +15,7 @@ import warnings
 import numpy as np
 
 from .. import transform2d as T2
+from .._rss import reset_peak, rss_gib
 from ..geometry.masks import MaskConfig
 from ..motion.annotations import NO_DODGES
 from ..motion.skeleton import fk_positions
@@ -28,31 +29,6 @@ from .speed import TRANSITION, edge_flags_of, frame_speed_flags
 from .transitions import TransitionConfig, find_transitions
 
 __all__ = ["build_graph"]
-
-
-def _rss_reset() -> bool:
-    """Reset this process's peak-RSS counter (Linux ``clear_refs``); False elsewhere."""
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def _rss_gib() -> tuple:
-    """(current RSS, peak RSS since the last reset) in GiB; NaN where unknown."""
-    cur = peak = float("nan")
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    peak = int(line.split()[1]) / 2 ** 20
-                elif line.startswith("VmRSS:"):
-                    cur = int(line.split()[1]) / 2 ** 20
-    except OSError:
-        pass
-    return cur, peak
 
 
 class _Progress:
@@ -69,18 +45,18 @@ class _Progress:
         self.enabled = enabled
         self.times = {}
         self.peaks = {}
-        self._rss = _rss_reset()
+        self._rss = reset_peak()
         self._t = time.perf_counter()
 
     def stage(self, name: str):
         now = time.perf_counter()
         self.times[name] = now - self._t
-        cur, peak = _rss_gib()
+        cur, peak = rss_gib()
         self.peaks[name] = peak if self._rss else float("nan")
         if self.enabled:
             print(f"  {name:<22s} {self.times[name]:8.2f} s  peak RSS {self.peaks[name]:6.2f} GiB"
                   f" (after {cur:5.2f})", flush=True)
-        self._rss = _rss_reset()
+        self._rss = reset_peak()
         self._t = time.perf_counter()
 
 
