@@ -406,12 +406,30 @@ class AttackBatch:
         return AttackBatch._of(np.take(self.data, rows, axis=0), off)
 
     @classmethod
-    def from_attacks(cls, attacks) -> AttackBatch:
-        rows = [a.spheres if isinstance(a, Attack) else np.asarray(a, np.float32) for a in attacks]
+    def from_attacks(cls, attacks, name: str = "attacks") -> AttackBatch:
+        """A batch of :class:`Attack` s (checked already) or ``(K, 5)`` arrays (checked
+        here, errors naming ``name[i]``)."""
+        rows = [a.spheres if isinstance(a, Attack) else validate_attack_array(a, f"{name}[{i}]")
+                for i, a in enumerate(attacks)]
         if not rows:
             raise ValueError("AttackBatch.from_attacks: no attacks")
+        return cls.concat_rows(rows)
+
+    @classmethod
+    def concat_rows(cls, rows) -> "AttackBatch":
+        """One batch of checked ``(K, 5)`` float32 arrays (no second check)."""
         off = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
-        return cls.from_csr(np.concatenate([np.asarray(r).reshape(-1, 5) for r in rows]), off)
+        data = np.concatenate(rows) if len(rows) else np.zeros((0, 5), np.float32)
+        return cls._of(np.ascontiguousarray(data, np.float32), off)
+
+    @classmethod
+    def concat(cls, batches) -> "AttackBatch":
+        """The attacks of ``batches`` (AttackBatches) in order, as one batch."""
+        batches = list(batches)
+        data = np.concatenate([b.data for b in batches]) if batches else np.zeros((0, 5))
+        lens = np.concatenate([np.diff(b.offsets) for b in batches]) if batches else []
+        off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+        return cls._of(np.ascontiguousarray(data, np.float32), off)
 
     def save(self, path) -> None:
         """Write ``.npz`` (``spheres``, ``counts``, ``format``) atomically."""

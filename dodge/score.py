@@ -420,11 +420,7 @@ class RandomQueries:
             parts.append(({kk: v[lo:hi] for kk, v in sa.items()}, ab[lo:hi]))
         sa = {kk: np.concatenate([p[0][kk] for p in parts]) for kk in ("edge", "time",
                                                                       "transform")}
-        bs = [p[1] for p in parts]
-        off = np.concatenate([[0]] + [b_.offsets[1:] + sum(len(x.data) for x in bs[:t])
-                                      for t, b_ in enumerate(bs)]).astype(np.int64)
-        ab = AttackBatch._of(np.concatenate([b_.data for b_ in bs]), off)
-        return sa, ab, dict(
+        return sa, AttackBatch.concat([p[1] for p in parts]), dict(
             query=np.arange(a, b))
 
     def fingerprint(self) -> dict:

@@ -47,11 +47,8 @@ def _attack_batch(attacks) -> AttackBatch:
     Attacks or ``(K, 5)`` arrays (each validated, errors naming ``attacks[i]``)."""
     if isinstance(attacks, AttackBatch):
         return attacks
-    rows = [x.spheres if isinstance(x, Attack) else validate_attack_array(x, f"attacks[{i}]")
-            for i, x in enumerate(attacks)]
-    off = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
-    data = np.concatenate(rows) if rows else np.zeros((0, 5), np.float32)
-    return AttackBatch._of(np.ascontiguousarray(data, np.float32), off)
+    attacks = list(attacks)
+    return AttackBatch.from_attacks(attacks) if attacks else AttackBatch.concat_rows([])
 
 
 class Engine:
