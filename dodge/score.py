@@ -70,16 +70,13 @@ def graph_fingerprint(graph_or_path) -> str:
 def states_arrays(states) -> dict:
     """States as arrays: ``edge (n,) int32``, ``time (n,) float64 s``, ``transform (n, 3)``
     float64 world ``(x, z, yaw)`` of each state's edge frame."""
-    return dict(edge=np.array([s.edge for s in states], np.int32).reshape(-1),
-                time=np.array([s.time for s in states], np.float64).reshape(-1),
-                transform=np.array([s.transform for s in states], np.float64).reshape(-1, 3))
+    st = States.of(states)
+    return dict(edge=st.edge.astype(np.int32), time=st.time, transform=st.transform)
 
 
 def states_from_arrays(edge, time, transform) -> list:
     """The inverse of :func:`states_arrays`: a list of :class:`~dodge.search.state.State`."""
-    from .search.state import State
-    return [State(int(e), float(t), tuple(float(v) for v in tr))
-            for e, t, tr in zip(edge, time, transform)]
+    return list(States(edge, time, transform))
 
 
 def save_states(path, states) -> None:

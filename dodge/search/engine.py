@@ -14,18 +14,21 @@ from __future__ import annotations
 
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
+import numba
 import numpy as np
 
 from .. import transform2d as T2
 from ..attacks import Attack, AttackBatch, validate_attack_array
+from ..backends.numba_be import in_serial_thread, serial_here
+from ..errors import QueryError
 from ..graph.speed import SLOWDOWN_OK, SPEEDUP_OK
 from ..kernel_cache import compile_notice
 from .config import SearchConfig
 from .grid import (grid_candidates, grid_candidates_batch, grid_candidates_timed,
                    grid_path_table)
 from .paths import PathTable, enumerate_paths
-from ..errors import QueryError
 from .data import ReactiveData, SearchData
 from .prepare import Queries, as_queries, prepare_batch
 from .batch import SOURCES, BatchResult, evaluate_batch, merge_rows
@@ -287,14 +290,11 @@ class Engine:
             raise ValueError(f"dodge_batch: block must be >= 1, got {block}")
         _add_ms(ms, "prepare", t)
         nthr = self._batch_threads(n)
-        if nthr > 1:
-            out = self._threaded(states, atts, exhaustive, ms, min(blk, -(-n // nthr)), nthr)
-        elif n <= blk:
+        size = min(blk, -(-n // nthr))
+        if n <= size:
             out = self._dodge_block(states, atts, exhaustive, ms, 0)
         else:
-            out = BatchResult.concat([self._dodge_block(states[a:a + blk], atts[a:a + blk],
-                                                        exhaustive, ms, a)
-                                      for a in range(0, n, blk)])
+            out = self._blocks(states, atts, exhaustive, ms, size, nthr)
         out.fps = self.fps                   # so that out[i] can tell the scaled edges
         return out
 
@@ -305,29 +305,28 @@ class Engine:
 
     def _batch_threads(self, n: int) -> int:
         """How many threads :meth:`dodge_batch` uses for ``n`` queries (1: this one)."""
-        if n < self.thread_min or self.backend.name != "numba":
+        if n < self.thread_min or self.backend.name != "numba" or in_serial_thread():
             return 1
-        from ..backends.numba_be import in_serial_thread
-        if in_serial_thread():
-            return 1
-        import numba
         return max(1, min(int(numba.get_num_threads()), -(-n // (self.thread_min // 2))))
 
-    def _threaded(self, states, atts, exhaustive, ms, size, nthr) -> BatchResult:
-        """Blocks of ``size`` queries in ``nthr`` threads (numba without the GIL, serial
-        kernels in each), merged in query order: the same result as one thread."""
-        from concurrent.futures import ThreadPoolExecutor
+    def _blocks(self, states, atts, exhaustive, ms, size, nthr) -> BatchResult:
+        """Blocks of ``size`` queries, in this thread or in ``nthr`` threads (numba without
+        the GIL, serial kernels in each), joined in query order: the same result."""
+        starts = range(0, len(states), size)
 
-        from ..backends.numba_be import serial_here
+        def run(a, sub):
+            return self._dodge_block(states[a:a + size], atts[a:a + size], exhaustive, sub, a)
 
-        def run(a):
+        if nthr == 1:
+            return BatchResult.concat([run(a, ms) for a in starts])
+
+        def in_thread(a):
             sub = {}
             with serial_here():
-                r = self._dodge_block(states[a:a + size], atts[a:a + size], exhaustive, sub, a)
-            return r, sub
+                return run(a, sub), sub
 
         with ThreadPoolExecutor(nthr) as ex:
-            parts = list(ex.map(run, range(0, len(states), size)))
+            parts = list(ex.map(in_thread, starts))
         for _, sub in parts:
             for k, v in sub.items():
                 ms[k] = ms.get(k, 0.0) + v
