@@ -26,8 +26,8 @@ files one chunk at a time.
 Ctrl-C anywhere in ``dodge score`` keeps what is done: the finished chunks
 and the queries (``OUT.chunks/queries.npz``: the recipe of ``--random``, the
 arrays of a sweep or an attack file, so a resume neither redraws nor reloads
-them), prints one line with the command that resumes, and exits 130.  The rate printed at the end counts only the
-queries computed in this run.
+them), prints one line with the command that resumes, and exits 130.  The rate
+printed at the end counts only the queries computed in this run.
 """
 from __future__ import annotations
 

@@ -9,8 +9,9 @@ Layers, bottom to top:
 
 0. foundation modules anyone may import: ``dodge.errors``, ``dodge._atomic``,
    ``dodge._paths``, ``dodge._csr``, ``dodge._rss``, ``dodge.transform2d``,
-   ``dodge.kernel_cache``, and the package root ``dodge`` itself for ``__version__`` (its public names are
-   lazy and resolved to their modules below);
+   ``dodge.kernel_cache``, and the package root ``dodge`` itself for
+   ``__version__`` (its public names are lazy and resolved to their modules
+   below);
 1. ``dodge.motion`` (skeletons, BVH, ops, annotations);
 2. ``dodge.geometry`` (body spheres, slab masks);
 3. ``dodge.backends`` (the one registry of data-parallel kernels);

@@ -73,7 +73,8 @@ def test_reference_graph_is_the_recorded_build_here(boxing_graph, reference):
     if not reference[3]:
         import warnings
         warnings.warn("the rebuilt boxing graph is not bit-identical to the recorded one "
-                      "(another CPU's rounding): the reference batch is compared row by row")
+                      "(another CPU's rounding): the reference batch is compared row by row",
+                      stacklevel=2)
 
 
 @pytest.mark.parametrize("size", [600, 97])

@@ -147,7 +147,7 @@ def _against(rev, args):
         except (OSError, subprocess.CalledProcessError) as e:
             err = getattr(e, "stderr", b"") or b""
             raise SystemExit(f"dodge bench batch: --against {rev}: cannot read that revision "
-                             f"from {root} ({err.decode().strip() or e})")
+                             f"from {root} ({err.decode().strip() or e})") from None
         subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
         env = dict(os.environ, PYTHONPATH=tmp)
         from .build import _mocap

@@ -54,7 +54,8 @@ def batch_row(out, i: int, fps: float | None = None):
     scaled = np.unique(seg["edge"][sc]).astype(np.int32)
     return DodgeResult(
         True, kind=KINDS[int(out.kind[i])], path=out.path(i).copy(),
-        dodge_edge=int(out.dodge_edge[i]), p=float(out.p[i]), scaled_edges=scaled, Va=float(out.Va[i]), Vd=float(out.Vd[i]),
+        dodge_edge=int(out.dodge_edge[i]), p=float(out.p[i]), scaled_edges=scaled,
+        Va=float(out.Va[i]), Vd=float(out.Vd[i]),
         Vt=float(out.Vt[i]), V=float(out.V[i]), min_distance=float(out.min_distance[i]),
         t_min=float(out.t_min[i]), t_align=float(out.t_align[i]),
         t_dodge=float(out.t_dodge[i]), counts=counts, source=src, segments=seg,
